@@ -1,0 +1,78 @@
+# The full study of SPEC section 7: `snakemake -j2` (or plain `snakemake`, profiles/default).
+#
+# PROVISIONAL COST NUMBERS: strain, transient, the dt lists and the solver tolerance below
+# are sized from a quick probe of the engine (N = 1000, 1 thread, the first strain unit
+# from the initial state; see `resources` at the end), not from the engine's benchmark.
+# Replace them once that benchmark (benchmarks/) and the speed-vs-error study (issue 5)
+# are in. The probe says the cost is dominated by the near-jamming cells (nu >= 0.77:
+# 15-50 us per grain and step, hundreds of solver sweeps per step), so the strains are
+# short: 7 strain units averaged per cell. With these numbers: 6 e x 14 nu x 2 dt = 168
+# sheared cells, 14 elastic runs and 18 speed-vs-error runs, about 55-60 min on 2 cores
+# if e > 0 costs no more than e = 0 at the same nu.
+#
+# Units: time in 1/gamma_dot (sheared) or d/sqrt(T0) (equilibrium), length in mean diameters.
+# Every number is written with a decimal point or an exponent with a dot (1.0e-4): YAML reads
+# a bare 1e-4 as a string, which the schema refuses.
+
+n_grains: 1000       # N of every run; cost ~ N
+seed: 0
+polydispersity: 0.2  # diameters uniform in [0.8, 1.2] before rescaling
+threads: 1           # numba threads per simulation job (2 cores -> 2 jobs at once)
+
+shear:
+  e: [0.92, 0.75, 0.5, 0.25, 0.1, 0.0]
+  # dilute to dense, points closer together where the networks grow (nu > 0.6)
+  nu: [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.65, 0.7, 0.73, 0.75, 0.77, 0.78, 0.79, 0.8]
+  # two dt values everywhere (the z-vs-dt inset and a dt check of every cell)
+  dt: [0.002, 0.001]
+  dt_rules:
+    # hot dilute flows (large e, small nu): the fluctuation speed is several gamma_dot d,
+    # so the O(|u_n| dt) collision-distance error needs a smaller step
+    - {e_min: 0.7, nu_max: 0.35, dt: [0.001, 0.0005]}
+    # dense flows are cold: larger steps, and each step costs many solver sweeps
+    - {nu_min: 0.64, dt: [0.004, 0.002]}
+  strain: 10.0         # total strain of a run, transient included (provisional; SPEC default 40)
+  transient: 3.0       # strain discarded before averaging (provisional; SPEC default 10)
+  tol: 1.0e-4          # solver tolerance (provisional until the speed-vs-error study)
+  max_iter: null       # null: the engine's default cap (unconverged steps are counted)
+  sample_every: 0.05   # contacts/grains sampling interval [1/gamma_dot]
+
+equilibrium:           # e = 1, gamma_dot = 0, at every nu: chi(nu), xi_el(nu)
+  time: 10.0           # total duration [d / sqrt(T0)]
+  transient: 2.0       # time discarded before sampling [d / sqrt(T0)]
+  dt: 0.002
+  T0: 1.0
+  tol: 1.0e-4
+  sample_every: 0.1
+
+speed_vs_error:        # issue 5: the sweep design is provisional
+  cells:               # dilute, dense, near jamming
+    - {e: 0.5, nu: 0.3}
+    - {e: 0.5, nu: 0.7}
+    - {e: 0.0, nu: 0.79}
+  dt: [0.004, 0.002, 0.001]
+  tol: [1.0e-3, 1.0e-4, 1.0e-5]
+  design: cross        # every dt at the finest tol + every tol at the finest dt
+  strain: 5.0          # total strain of a sweep run, transient included
+  transient: 2.0
+  max_iter: null
+
+figures:
+  large_e: [0.92, 0.75, 0.5]
+  small_e: [0.25, 0.1, 0.0]
+  polar_cell: {e: 0.0, nu: 0.79}
+  # the force-network size estimator of the headline collapse and of the filled points,
+  # chosen before looking at the data: `chem` (contact-to-contact chemical distance) is
+  # 1 for pairs like the paper's xi/xi_el and, unlike `span`, is not set by the box when
+  # clusters percolate; `collapse_estimators` shows all three
+  xi_estimator: chem
+  xi_threshold: 1.25
+
+resources:             # cluster requests only (profiles/slurm); no effect on results
+  # wall time per grain and step [us] against nu, piecewise linear: the quick probe
+  # (e = 0.92 at nu = 0.1, e = 0.5 up to 0.7, e = 0 above; 1 thread, this machine)
+  cost_nu: [0.1, 0.3, 0.6, 0.7, 0.75, 0.79, 0.8]
+  cost_us_per_grain_step: [0.27, 0.08, 0.14, 0.4, 5.2, 34.0, 48.0]
+  runtime_factor: 3.0  # request 3x the expected time (doubled again on a retry)
+  runtime_floor_min: 10
+  mem_mb_base: 4000

@@ -1,0 +1,46 @@
+# Quick look: every table and figure of the study, coarse, in minutes on 2 cores.
+#   snakemake -j2 --configfile config/quick.yaml
+# Snakemake merges this file over config/config.yaml (the workflow's configfile): every
+# section below is given in full, and lists replace the default lists. Results go to the
+# same results/ tree; use a separate working copy or `--directory` to keep both.
+
+n_grains: 200
+seed: 0
+polydispersity: 0.2
+threads: 1
+
+shear:
+  e: [0.75, 0.0]                 # one e for each stress figure
+  nu: [0.3, 0.7, 0.79]           # dilute, dense, near jamming (the polar cell)
+  dt: [0.004, 0.002]
+  dt_rules: []                   # no per-region dt lists
+  strain: 4.0                    # total strain, transient included
+  transient: 1.0
+  tol: 1.0e-4
+  max_iter: null
+  sample_every: 0.05
+
+equilibrium:
+  time: 6.0
+  transient: 1.0
+  dt: 0.002
+  T0: 1.0
+  tol: 1.0e-4
+  sample_every: 0.1
+
+speed_vs_error:
+  cells:
+    - {e: 0.0, nu: 0.7}
+  dt: [0.004, 0.002]
+  tol: [1.0e-3, 1.0e-4]
+  design: cross
+  strain: 3.0
+  transient: 1.0
+  max_iter: null
+
+figures:
+  large_e: [0.92, 0.75, 0.5]
+  small_e: [0.25, 0.1, 0.0]
+  polar_cell: {e: 0.0, nu: 0.79}
+  xi_estimator: chem
+  xi_threshold: 1.25

@@ -1,0 +1,51 @@
+"""Draw one of the study's figures (SPEC section 7) as PNG and PDF.
+
+NAME is one of: stress_large_e, stress_small_e (normalised p and s against nu, C_v insets),
+polar (C(theta), F_bc(theta) of one cell), anisotropy, network (z, Phi, Psi), collapse,
+collapse_estimators, speed_vs_error. --out names the PNG; the PDF gets the same stem.
+"""
+
+from __future__ import annotations
+
+from granular.figures import ESTIMATORS, NAMES, make_figure
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("name", choices=NAMES, metavar="NAME", help=", ".join(NAMES))
+    parser.add_argument("--observables", metavar="CSV", help="results/tables/observables.csv")
+    parser.add_argument("--collapse", metavar="CSV", help="results/tables/collapse.csv")
+    parser.add_argument("--equilibrium", metavar="CSV", help="results/tables/equilibrium.csv")
+    parser.add_argument("--speed-vs-error", metavar="CSV", help="results/tables/speed_vs_error.csv")
+    parser.add_argument("--cell", metavar="DIR", help="a reduced cell directory (polar figure)")
+    parser.add_argument(
+        "--e-values",
+        nargs="+",
+        type=float,
+        metavar="E",
+        help="restitution values of a stress figure (default: 0.92 0.75 0.5 or 0.25 0.1 0)",
+    )
+    parser.add_argument("--xi-estimator", choices=ESTIMATORS, default="chem")
+    parser.add_argument(
+        "--xi-threshold",
+        type=float,
+        default=1.25,
+        help="xi/xi_el above which stress points are filled (default 1.25)",
+    )
+    parser.add_argument("--out", required=True, metavar="PNG", help="output .png (and .pdf)")
+
+
+def main(args) -> int:
+    paths = make_figure(
+        args.name,
+        args.out,
+        observables=args.observables,
+        collapse=args.collapse,
+        equilibrium=args.equilibrium,
+        cell=args.cell,
+        speed_vs_error=args.speed_vs_error,
+        e_values=args.e_values,
+        xi_estimator=args.xi_estimator,
+        xi_threshold=args.xi_threshold,
+    )
+    print(" ".join(map(str, paths)))
+    return 0

@@ -1,0 +1,669 @@
+"""The study's figures (SPEC section 7), drawn from the collected CSV tables.
+
+Each ``fig_<name>`` function takes pandas tables and returns a matplotlib Figure; :func:`save`
+writes it as PNG and PDF. Figures are robust to NaN and to missing cells: a panel with no
+finite data says so instead of failing, so the coarse quick configuration draws every figure.
+
+Conventions (SPEC 4): stresses in units of m gamma_dot^2 (gamma_dot = 1), p = (Sigma_11 +
+Sigma_22)/2, s = -Sigma_12 > 0, theta measured clockwise from the flow axis (so contacts
+gather near theta = +45 deg and a_c > 0). Where a cell was run at several dt, the stress,
+anisotropy and network figures show the finest dt; the network figure's inset shows z
+against dt.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+
+from granular.errors import UserError  # noqa: E402
+
+PHI_PAPER = 0.83  # the paper's Phi for all (e, nu)
+CV_UNCORRELATED = -0.25  # collision-weighted C_v of uncorrelated Maxwellian velocities
+ESTIMATORS = ("span", "chem", "corr")
+NAMES = (
+    "stress_large_e",
+    "stress_small_e",
+    "polar",
+    "anisotropy",
+    "network",
+    "collapse",
+    "collapse_estimators",
+    "speed_vs_error",
+)
+LARGE_E = (0.92, 0.75, 0.5)
+SMALL_E = (0.25, 0.1, 0.0)
+
+
+# ---------------------------------------------------------------- helpers -----------------
+
+
+def save(fig, out) -> list[Path]:
+    """Write ``fig`` as ``out`` (.png) and the same stem as .pdf; return both paths."""
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    paths = [out.with_suffix(".png"), out.with_suffix(".pdf")]
+    for p in paths:
+        tmp = p.with_name(p.stem + ".part" + p.suffix)
+        fig.savefig(tmp, dpi=150, bbox_inches="tight")
+        tmp.replace(p)
+    plt.close(fig)
+    return paths
+
+
+def read_table(path, what: str) -> pd.DataFrame:
+    """Read a CSV table of the study; :class:`UserError` if it is missing or unreadable."""
+    if path is None:
+        raise UserError(f"this figure needs the {what} table")
+    path = Path(path)
+    if not path.is_file():
+        raise UserError(f"{what} table {str(path)!r} does not exist")
+    try:
+        return pd.read_csv(path)
+    except Exception as exc:  # pandas raises several types
+        raise UserError(f"{str(path)!r} is not a readable CSV ({type(exc).__name__})") from None
+
+
+def col(df: pd.DataFrame, name: str) -> np.ndarray:
+    """Column as float array; all-NaN if the table lacks it."""
+    if name in df.columns:
+        return pd.to_numeric(df[name], errors="coerce").to_numpy(dtype=float)
+    return np.full(len(df), np.nan)
+
+
+def finest_dt(df: pd.DataFrame) -> pd.DataFrame:
+    """One row per (e, nu): the smallest dt."""
+    if df.empty or "dt" not in df.columns:
+        return df
+    idx = df.groupby(["e", "nu"])["dt"].idxmin()
+    return df.loc[idx.to_numpy()].sort_values(["e", "nu"]).reset_index(drop=True)
+
+
+def e_colours(values) -> dict:
+    """A colour per restitution value (viridis, e = 0 dark, e = 1 light)."""
+    cmap = plt.get_cmap("viridis")
+    return {e: cmap(0.05 + 0.85 * float(e)) for e in values}
+
+
+def no_data(ax, what: str = "no finite data") -> None:
+    ax.text(0.5, 0.5, what, transform=ax.transAxes, ha="center", va="center", color="0.4")
+
+
+def _ratio_err(num, num_err, den, den_err):
+    """Error of num/den from independent relative errors (NaN errors count as 0)."""
+    r = num / den
+    rel = np.sqrt(
+        np.nan_to_num(num_err / num, nan=0.0) ** 2 + np.nan_to_num(den_err / den, nan=0.0) ** 2
+    )
+    return np.abs(r) * rel
+
+
+def _errorbar(ax, x, y, yerr, filled, colour, marker, label):
+    """Error bars with markers filled where ``filled`` and open elsewhere (NaN-safe)."""
+    ok = np.isfinite(x) & np.isfinite(y)
+    if not ok.any():
+        return False
+    yerr = np.where(np.isfinite(yerr), yerr, 0.0)
+    ax.errorbar(x[ok], y[ok], yerr=yerr[ok], color=colour, ls="-", lw=0.8, marker="none")
+    for fill in (True, False):
+        m = ok & (filled == fill)
+        if m.any():
+            ax.plot(
+                x[m],
+                y[m],
+                ls="none",
+                marker=marker,
+                mec=colour,
+                mfc=colour if fill else "white",
+                ms=5,
+            )
+    ax.plot([], [], ls="-", marker=marker, color=colour, mfc="white", label=label)
+    return True
+
+
+# ---------------------------------------------------------------- stress (figs 1-2) --------
+
+
+def fig_stress(obs, e_values, eq=None, xi_estimator="chem", xi_threshold=1.25, title=None):
+    """Normalised pressure p/p0 and shear stress s/(gamma_dot eta0) against nu.
+
+    Static (circles) and collisional (squares) stresses for each e in ``e_values``, with the
+    2D Enskog pressure (1 + e) chi nu and both kinetic-theory shear forms (seed: dashed,
+    2D Garzo-Dufty: dotted). Markers are filled where xi_ratio_<xi_estimator> >
+    ``xi_threshold``. Insets: C_v against nu with the uncorrelated baseline -1/4 (and the
+    equilibrium runs' C_v if ``eq`` has a C_v column)."""
+    df = finest_dt(obs)
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.6), constrained_layout=True)
+    colours = e_colours(e_values)
+    drew = [False, False]
+    for e in e_values:
+        sub = df[np.isclose(col(df, "e"), float(e))].sort_values("nu") if len(df) else df
+        if sub.empty:
+            continue
+        nu = col(sub, "nu")
+        xi = col(sub, f"xi_ratio_{xi_estimator}")
+        filled = np.isfinite(xi) & (xi > xi_threshold)
+        p0, p0e = col(sub, "p0"), col(sub, "p0_err")
+        eta0, eta0e = col(sub, "eta0"), col(sub, "eta0_err")
+        c = colours[e]
+        for k, (norm, norme, keys, preds) in enumerate(
+            [
+                (p0, p0e, ("p_s", "p_bc"), [("p_pred", "--")]),
+                (eta0, eta0e, ("s_s", "s_bc"), [("s_pred_seed", "--"), ("s_pred_2d", ":")]),
+            ]
+        ):
+            ax = axes[k]
+            for key, marker, kind in zip(keys, ("o", "s"), ("static", "collisional"), strict=True):
+                y = col(sub, key) / norm
+                yerr = _ratio_err(col(sub, key), col(sub, f"{key}_err"), norm, norme)
+                drew[k] |= _errorbar(ax, nu, y, yerr, filled, c, marker, f"e = {e:g}, {kind}")
+            for key, ls in preds:
+                y = col(sub, key) / norm
+                ok = np.isfinite(nu) & np.isfinite(y)
+                if ok.any():
+                    ax.plot(nu[ok], y[ok], ls=ls, color=c, lw=1.2)
+    axes[0].set_ylabel(r"$p / p_0$   ($p_0 = n m T / 2$)")
+    axes[1].set_ylabel(r"$s / (\dot\gamma\,\eta_0)$   ($\eta_0 = (m/\sigma)\sqrt{T/2\pi}$)")
+    for k, ax in enumerate(axes):
+        ax.set_xlabel(r"packing fraction $\nu$")
+        ax.set_yscale("log")
+        if not drew[k]:
+            no_data(ax, f"no cells with e in {list(e_values)}")
+    # legend entries for the line styles and markers
+    h = [
+        plt.Line2D([], [], color="k", marker="o", ls="none", mfc="white", label="static"),
+        plt.Line2D([], [], color="k", marker="s", ls="none", mfc="white", label="collisional"),
+        plt.Line2D(
+            [], [], color="k", marker="o", ls="none", label=rf"$\xi/\xi_{{el}} > {xi_threshold:g}$"
+        ),
+        plt.Line2D([], [], color="k", ls="--", label="kinetic theory (seed form)"),
+        plt.Line2D([], [], color="k", ls=":", label="kinetic theory (2D Garzo-Dufty)"),
+    ]
+    h += [plt.Line2D([], [], color=colours[e], lw=3, label=f"e = {e:g}") for e in e_values]
+    axes[0].plot([], [])
+    axes[0].legend(handles=[h[0], h[1], h[2], h[3]] + h[5:], fontsize=7, loc="upper left")
+    axes[1].legend(handles=[h[0], h[1], h[2], h[3], h[4]], fontsize=7, loc="upper left")
+    # C_v insets
+    for ax in axes:
+        ins = ax.inset_axes([0.6, 0.08, 0.37, 0.33])
+        any_cv = False
+        for e in e_values:
+            sub = df[np.isclose(col(df, "e"), float(e))].sort_values("nu") if len(df) else df
+            if sub.empty:
+                continue
+            nu, cv, cve = col(sub, "nu"), col(sub, "C_v"), col(sub, "C_v_err")
+            ok = np.isfinite(nu) & np.isfinite(cv)
+            if ok.any():
+                any_cv = True
+                ins.errorbar(
+                    nu[ok],
+                    cv[ok],
+                    yerr=np.nan_to_num(cve[ok]),
+                    color=colours[e],
+                    marker=".",
+                    lw=0.8,
+                )
+        ins.axhline(CV_UNCORRELATED, color="0.3", ls="--", lw=0.8, label="uncorrelated, -1/4")
+        if eq is not None and "C_v" in eq.columns:
+            ok = np.isfinite(col(eq, "C_v"))
+            if ok.any():
+                ins.plot(col(eq, "nu")[ok], col(eq, "C_v")[ok], "k+", label="e = 1 equilibrium")
+        ins.set_xlabel(r"$\nu$", fontsize=7, labelpad=1)
+        ins.set_ylabel(r"$C_v$", fontsize=7, labelpad=1)
+        ins.tick_params(labelsize=6)
+        ins.legend(fontsize=5, loc="upper left")
+        if not any_cv:
+            no_data(ins, "no C_v")
+    fig.suptitle(
+        title
+        or f"Static vs collisional stress, e in {{{', '.join(f'{e:g}' for e in e_values)}}}"
+        f" (filled: xi/xi_el > {xi_threshold:g}, estimator {xi_estimator})",
+        fontsize=10,
+    )
+    return fig
+
+
+# ---------------------------------------------------------------- polar (fig 3) -----------
+
+
+def cell_angular(cell, nbins: int = 36) -> dict:
+    """Angular data of one cell directory for the polar figure.
+
+    Uses observables.json keys ``hist_theta``, ``hist_C``, ``hist_Fbc`` if the reduction
+    wrote them; otherwise histograms ``contacts.parquet`` here: theta clockwise from the flow
+    axis, both ends of every contact (n and -n), C(theta) normalised to integrate to 1 over
+    [0, 2 pi), F_bc(theta)/<F_bc> the mean collisional force per bin over the mean.
+    Returns a dict with ``theta`` [rad, bin centres], ``C``, ``Fbc`` (arrays, shape
+    (nbins,)), the fit coefficients ``a_c, a_c_prime, a_f, a_f_prime`` (from the reduction
+    when present, else from the fabric tensors of the same contacts), ``e``, ``nu``, ``dt``,
+    ``source`` and ``n_contacts``."""
+    cell = Path(cell)
+    obs = {}
+    obs_path = cell / "observables.json"
+    if obs_path.is_file():
+        try:
+            obs = json.loads(obs_path.read_text())
+        except json.JSONDecodeError:
+            obs = {}
+    out = {k: obs.get(k) for k in ("e", "nu", "dt", "a_c", "a_c_prime", "a_f", "a_f_prime")}
+    if all(k in obs and obs[k] is not None for k in ("hist_theta", "hist_C", "hist_Fbc")):
+        out.update(
+            theta=np.asarray(obs["hist_theta"], float),
+            C=np.asarray(obs["hist_C"], float),
+            Fbc=np.asarray(obs["hist_Fbc"], float),
+            source="observables.json histograms",
+            n_contacts=obs.get("n_contacts"),
+        )
+        return out
+    from granular.tables import read_columns
+
+    path = cell / "contacts.parquet"
+    if not path.is_file():
+        raise UserError(
+            f"cell {str(cell)!r} has neither hist_theta/hist_C/hist_Fbc in observables.json "
+            "nor contacts.parquet; the polar figure needs one of them"
+        )
+    t = read_columns(path, "contacts", ["nx", "ny", "f_bc"])
+    nx, ny, fbc = t["nx"], t["ny"], t["f_bc"]
+    theta = np.mod(np.concatenate([-np.arctan2(ny, nx), -np.arctan2(-ny, -nx)]), 2 * np.pi)
+    f2 = np.concatenate([fbc, fbc])
+    edges = np.linspace(0.0, 2 * np.pi, nbins + 1)
+    counts, _ = np.histogram(theta, edges)
+    fsum, _ = np.histogram(theta, edges, weights=f2)
+    width = edges[1] - edges[0]
+    total = max(counts.sum(), 1)
+    mean_f = f2.mean() if len(f2) else np.nan
+    with np.errstate(invalid="ignore", divide="ignore"):
+        fbin = np.where(counts > 0, fsum / counts, np.nan) / mean_f
+    out.update(
+        theta=0.5 * (edges[1:] + edges[:-1]),
+        C=counts / (total * width),
+        Fbc=fbin,
+        source="contacts.parquet (histogrammed by the figure)",
+        n_contacts=len(nx),
+    )
+    if len(nx) and any(out.get(k) is None for k in ("a_c", "a_c_prime", "a_f", "a_f_prime")):
+        phi11, phi22, phi12 = np.mean(nx * nx), np.mean(ny * ny), np.mean(nx * ny)
+        mf = np.mean(fbc)
+        if mf > 0:
+            chi11, chi22 = np.mean(fbc * nx * nx) / mf, np.mean(fbc * ny * ny) / mf
+            chi12 = np.mean(fbc * nx * ny) / mf
+        else:
+            chi11 = chi22 = chi12 = np.nan
+        out.setdefault("a_c", None)
+        out["a_c"] = out["a_c"] if out["a_c"] is not None else -4 * phi12
+        if out.get("a_c_prime") is None:
+            out["a_c_prime"] = 2 * (phi11 - phi22)
+        if out.get("a_f") is None:
+            out["a_f"] = -4 * (chi12 - phi12)
+        if out.get("a_f_prime") is None:
+            out["a_f_prime"] = 2 * ((chi11 - chi22) - (phi11 - phi22))
+    if out.get("e") is None:
+        params = _cell_params(cell)
+        for k in ("e", "nu", "dt"):
+            out[k] = params.get(k)
+    return out
+
+
+def _cell_params(cell: Path) -> dict:
+    run = cell / "run.json"
+    if run.is_file():
+        try:
+            return json.loads(run.read_text()).get("params", {})
+        except json.JSONDecodeError:
+            return {}
+    return {}
+
+
+def _num(v) -> float:
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        return math.nan
+
+
+def fig_polar(data: dict):
+    """Polar plots of C(theta) and F_bc(theta)/<F_bc> with the first-order fits
+    (1 + a_c sin 2theta + a'_c cos 2theta)/2pi and 1 + a_f sin 2theta + a'_f cos 2theta."""
+    fig, axes = plt.subplots(
+        1, 2, figsize=(10, 5), subplot_kw={"projection": "polar"}, constrained_layout=True
+    )
+    th = np.asarray(data["theta"], float)
+    fine = np.linspace(0, 2 * np.pi, 361)
+    a_c, a_cp = _num(data.get("a_c")), _num(data.get("a_c_prime"))
+    a_f, a_fp = _num(data.get("a_f")), _num(data.get("a_f_prime"))
+    panels = [
+        (
+            axes[0],
+            np.asarray(data["C"], float),
+            (1 + a_c * np.sin(2 * fine) + a_cp * np.cos(2 * fine)) / (2 * np.pi),
+            r"(a) contact probability $C(\theta)$",
+            rf"fit: $a_c$ = {a_c:.3g}, $a'_c$ = {a_cp:.3g}",
+        ),
+        (
+            axes[1],
+            np.asarray(data["Fbc"], float),
+            1 + a_f * np.sin(2 * fine) + a_fp * np.cos(2 * fine),
+            r"(b) collisional force $F_{bc}(\theta)/\langle F_{bc}\rangle$",
+            rf"fit: $a_f$ = {a_f:.3g}, $a'_f$ = {a_fp:.3g}",
+        ),
+    ]
+    for ax, y, fit, title, fitlabel in panels:
+        # theta is clockwise from the flow axis: draw it clockwise
+        ax.set_theta_direction(-1)
+        ax.set_theta_zero_location("E")
+        ok = np.isfinite(y)
+        if ok.any():
+            ax.plot(th[ok], y[ok], "o", ms=4, color="C0", label="data")
+        else:
+            no_data(ax)
+        if np.all(np.isfinite(fit)):
+            ax.plot(fine, fit, "-", color="C3", label=fitlabel)
+        ax.set_title(title, fontsize=10)
+        ax.legend(fontsize=7, loc="lower left", bbox_to_anchor=(-0.1, -0.12))
+    fig.suptitle(
+        f"Angular distributions at e = {_num(data.get('e')):g}, nu = {_num(data.get('nu')):g}, "
+        f"dt = {_num(data.get('dt')):g}  (theta clockwise from the flow direction; "
+        f"{data.get('source')}, {data.get('n_contacts')} contacts)",
+        fontsize=9,
+    )
+    return fig
+
+
+# ---------------------------------------------------------------- anisotropy (fig 4) ------
+
+
+def fig_anisotropy(obs):
+    """a_c, a'_c, a_f, a'_f against nu, one line per e (finest dt), with standard errors."""
+    df = finest_dt(obs)
+    fig, axes = plt.subplots(2, 2, figsize=(9, 7), sharex=True, constrained_layout=True)
+    es = sorted(set(col(df, "e")[np.isfinite(col(df, "e"))]), reverse=True)
+    colours = e_colours(es)
+    labels = {
+        "a_c": r"$a_c$ (contacts, $\sin 2\theta$)",
+        "a_c_prime": r"$a'_c$ (contacts, $\cos 2\theta$)",
+        "a_f": r"$a_f$ (collisional force, $\sin 2\theta$)",
+        "a_f_prime": r"$a'_f$ (collisional force, $\cos 2\theta$)",
+    }
+    for ax, key in zip(axes.flat, labels, strict=True):
+        drew = False
+        for e in es:
+            sub = df[np.isclose(col(df, "e"), e)].sort_values("nu")
+            nu, y, ye = col(sub, "nu"), col(sub, key), col(sub, f"{key}_err")
+            drew |= _errorbar(ax, nu, y, ye, np.ones(len(nu), bool), colours[e], "o", f"e = {e:g}")
+        ax.axhline(0, color="0.6", lw=0.6)
+        ax.set_ylabel(labels[key] + "  [-]")
+        if not drew:
+            no_data(ax)
+    for ax in axes[1]:
+        ax.set_xlabel(r"packing fraction $\nu$")
+    axes[0, 0].legend(fontsize=7)
+    fig.suptitle("Fourier components of C(theta) and F_bc(theta) (theta clockwise from flow)")
+    return fig
+
+
+# ---------------------------------------------------------------- network (fig 5) ---------
+
+
+def fig_network(obs):
+    """(a) z against nu with an inset of z against dt; (b) Phi and Psi against nu with the
+    paper's Phi = 0.83 line."""
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.6), constrained_layout=True)
+    df = finest_dt(obs)
+    es = sorted(set(col(df, "e")[np.isfinite(col(df, "e"))]), reverse=True)
+    colours = e_colours(es)
+    drew = [False, False]
+    for e in es:
+        sub = df[np.isclose(col(df, "e"), e)].sort_values("nu")
+        nu = col(sub, "nu")
+        ones = np.ones(len(nu), bool)
+        drew[0] |= _errorbar(
+            axes[0], nu, col(sub, "z"), col(sub, "z_err"), ones, colours[e], "o", f"e = {e:g}"
+        )
+        drew[1] |= _errorbar(
+            axes[1], nu, col(sub, "Phi"), col(sub, "Phi_err"), ones, colours[e], "o", f"e = {e:g}"
+        )
+        drew[1] |= _errorbar(
+            axes[1], nu, col(sub, "Psi"), col(sub, "Psi_err"), ~ones, colours[e], "s", None
+        )
+    axes[0].set_ylabel(r"coordination $z$ of long-lived contacts  [-]")
+    axes[1].set_ylabel(r"$\Phi = 2\langle\cos x\rangle$ (circles),  $\Psi$ (open squares)  [-]")
+    axes[1].axhline(PHI_PAPER, color="k", ls="--", lw=0.8, label=r"paper: $\Phi = 0.83$")
+    for k, ax in enumerate(axes):
+        ax.set_xlabel(r"packing fraction $\nu$")
+        if not drew[k]:
+            no_data(ax)
+        ax.legend(fontsize=7, loc="upper left")
+    # inset: z against dt for every (e, nu) with several dt
+    ins = axes[0].inset_axes([0.58, 0.1, 0.38, 0.36])
+    n = 0
+    if len(obs):
+        for (e, _nu), sub in obs.groupby(["e", "nu"]):
+            sub = sub.sort_values("dt")
+            if len(sub) < 2 or not np.isfinite(col(sub, "z")).any():
+                continue
+            n += 1
+            ins.errorbar(
+                col(sub, "dt"),
+                col(sub, "z"),
+                yerr=np.nan_to_num(col(sub, "z_err")),
+                color=colours.get(e, "0.5"),
+                marker=".",
+                lw=0.7,
+            )
+    ins.set_xscale("log")
+    ins.set_xlabel(r"$dt$  [$1/\dot\gamma$]", fontsize=7, labelpad=1)
+    ins.set_ylabel(r"$z$", fontsize=7, labelpad=1)
+    ins.tick_params(labelsize=6)
+    if n == 0:
+        no_data(ins, "no cell with 2 dt")
+    fig.suptitle("Long-lived contact network: coordination and deflection-angle moments")
+    return fig
+
+
+# ---------------------------------------------------------------- collapse (fig 6) --------
+
+_PARTS = (
+    ("p", r"$(p^s - p^{bc})/p^{bc}$"),
+    ("s", r"$(s^s - s^{bc})/p^{bc}$"),
+    ("xx", r"$(\Sigma^s_{11} - \Sigma^{bc}_{11})/p^{bc}$"),
+)
+
+
+def _loglog_panel(ax, lhs, lhs_err, rhs, rhs_err, colours, e, filled=True, label=True):
+    """lhs against rhs on log-log axes; returns (shown, hidden) counts (non-positive hidden)."""
+    ok = np.isfinite(lhs) & np.isfinite(rhs)
+    pos = ok & (lhs > 0) & (rhs > 0)
+    shown = 0
+    for ev in sorted(set(e[pos]), reverse=True):
+        m = pos & np.isclose(e, ev)
+        ax.errorbar(
+            rhs[m],
+            lhs[m],
+            xerr=np.nan_to_num(rhs_err[m]),
+            yerr=np.nan_to_num(lhs_err[m]),
+            ls="none",
+            marker="o" if filled else "s",
+            ms=4,
+            color=colours[ev],
+            mfc=colours[ev] if filled else "white",
+            elinewidth=0.6,
+            label=f"e = {ev:g}" if label else None,
+        )
+        shown += int(m.sum())
+    return shown, int(ok.sum() - pos.sum())
+
+
+def _finish_loglog(ax, shown, hidden, xlabel, ylabel):
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    if shown:
+        lo, hi = ax.get_xlim()
+        lo2, hi2 = ax.get_ylim()
+        lo, hi = min(lo, lo2), max(hi, hi2)
+        ax.plot([lo, hi], [lo, hi], "k-", lw=0.8, label="y = x")
+        ax.set_xlim(lo, hi)
+        ax.set_ylim(lo, hi)
+    else:
+        no_data(ax, "no cell with lhs > 0 and rhs > 0")
+    if hidden:
+        ax.text(
+            0.98, 0.02, f"{hidden} cells with lhs or rhs <= 0 not shown",
+            transform=ax.transAxes, ha="right", va="bottom", fontsize=7, color="0.4",
+        )  # fmt: skip
+
+
+def fig_collapse(col_df, xi_estimator="chem"):
+    """Three-panel test of the force network model: lhs against rhs (log-log) for the
+    pressure, shear and normal-stress relations, every cell, error bars, y = x."""
+    fig, axes = plt.subplots(1, 3, figsize=(14, 4.8), constrained_layout=True)
+    e = col(col_df, "e")
+    colours = e_colours(sorted(set(e[np.isfinite(e)])))
+    for ax, (part, lab) in zip(axes, _PARTS, strict=True):
+        key = f"rhs_{part}_{xi_estimator}"
+        rhs = col(col_df, key)
+        if not np.isfinite(rhs).any():  # a table without the recomputed rhs: the reduced one
+            key = f"rhs_{part}"
+            rhs = col(col_df, key)
+        shown, hidden = _loglog_panel(
+            ax, col(col_df, f"lhs_{part}"), col(col_df, f"lhs_{part}_err"),
+            rhs, col(col_df, f"{key}_err"), colours, e,
+        )  # fmt: skip
+        _finish_loglog(ax, shown, hidden, f"rhs (force network model, {part})", "lhs " + lab)
+        if shown:
+            ax.legend(fontsize=7, loc="upper left")
+    fig.suptitle(
+        f"Force network model, no fitted parameter: xi estimator '{xi_estimator}', "
+        r"L = xi/xi_el - 1 at real L (closed-form geometric sums)",
+        fontsize=10,
+    )
+    return fig
+
+
+def fig_collapse_estimators(col_df):
+    """The collapse under each xi estimator (columns) for each relation (rows); closed-form
+    real-L sums filled circles, linear interpolation between integer partial sums open
+    squares."""
+    fig, axes = plt.subplots(3, 3, figsize=(13, 12), constrained_layout=True)
+    e = col(col_df, "e")
+    colours = e_colours(sorted(set(e[np.isfinite(e)])))
+    for i, (part, lab) in enumerate(_PARTS):
+        for j, est in enumerate(ESTIMATORS):
+            ax = axes[i, j]
+            lhs, lhs_err = col(col_df, f"lhs_{part}"), col(col_df, f"lhs_{part}_err")
+            shown = hidden = 0
+            for suffix, filled in (("", True), ("_interp", False)):
+                key = f"rhs_{part}_{est}{suffix}"
+                s, h = _loglog_panel(
+                    ax, lhs, lhs_err, col(col_df, key), col(col_df, f"{key}_err"),
+                    colours, e, filled=filled, label=filled,
+                )  # fmt: skip
+                shown, hidden = shown + s, max(hidden, h)
+            _finish_loglog(ax, shown, hidden, f"rhs ({est})", "lhs " + lab)
+            if i == 0:
+                ax.set_title(f"estimator '{est}'")
+            if shown and i == 0 and j == 0:
+                ax.legend(fontsize=7, loc="upper left")
+    fig.suptitle(
+        "Collapse under each force-network size estimator; filled: closed-form real-L sums, "
+        "open: linear interpolation between integer partial sums",
+        fontsize=10,
+    )
+    return fig
+
+
+# ---------------------------------------------------------------- speed vs error ----------
+
+
+def fig_speed_vs_error(sve):
+    """Relative error of p^s, s^s and z against the finest (dt, tol) run of each cell,
+    against wall time per unit strain; circles vary dt, triangles vary tol."""
+    fig, axes = plt.subplots(1, 3, figsize=(14, 4.6), constrained_layout=True)
+    keys = (("p_s", r"$p^s$"), ("s_s", r"$s^s$"), ("z", r"$z$"))
+    cells = sve.groupby(["e", "nu"]) if len(sve) else []
+    for ax, (key, lab) in zip(axes, keys, strict=True):
+        drew = False
+        for k, ((e, nu), sub) in enumerate(cells):
+            w, err = col(sub, "wall_per_strain"), col(sub, f"err_{key}")
+            errerr = col(sub, f"err_{key}_err")
+            dt, tol = col(sub, "dt"), col(sub, "tol")
+            ok = np.isfinite(w) & np.isfinite(err) & (err > 0) & (w > 0)
+            c = f"C{k % 10}"
+            for vary, marker in (("dt", "o"), ("tol", "^")):
+                other = tol if vary == "dt" else dt
+                m = ok & np.isclose(other, np.nanmin(other)) if ok.any() else ok
+                if m.sum():
+                    order = np.argsort(w[m])
+                    ax.errorbar(
+                        w[m][order], err[m][order], yerr=np.nan_to_num(errerr[m][order]),
+                        marker=marker, color=c, lw=0.8, ms=5,
+                        label=f"e = {e:g}, nu = {nu:g}, vary {vary}",
+                    )  # fmt: skip
+                    for x, y, d, t in zip(w[m], err[m], dt[m], tol[m], strict=True):
+                        ax.annotate(
+                            f"{d:g}/{t:g}", (x, y), fontsize=5, xytext=(2, 2),
+                            textcoords="offset points",
+                        )  # fmt: skip
+                    drew = True
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel(r"wall time per unit strain  [s / $\dot\gamma t$]")
+        ax.set_ylabel(f"relative error of {lab} vs finest (dt, tol)  [-]")
+        if drew:
+            ax.legend(fontsize=6)
+        else:
+            no_data(ax, "no run with a positive error")
+    fig.suptitle("Speed against error (labels: dt/tol; reference runs have error 0, not shown)")
+    return fig
+
+
+# ---------------------------------------------------------------- dispatch ----------------
+
+
+def make_figure(
+    name: str,
+    out,
+    observables=None,
+    collapse=None,
+    equilibrium=None,
+    cell=None,
+    speed_vs_error=None,
+    e_values=None,
+    xi_estimator: str = "chem",
+    xi_threshold: float = 1.25,
+) -> list[Path]:
+    """Draw figure ``name`` (one of :data:`NAMES`) from the given table paths and write
+    ``out`` (.png) and its .pdf. Returns the written paths."""
+    if name not in NAMES:
+        raise UserError(f"unknown figure {name!r}; one of {', '.join(NAMES)}")
+    if name in ("stress_large_e", "stress_small_e"):
+        obs = read_table(observables, "observables")
+        eq = read_table(equilibrium, "equilibrium") if equilibrium else None
+        if e_values is None:
+            e_values = LARGE_E if name == "stress_large_e" else SMALL_E
+        fig = fig_stress(obs, list(e_values), eq, xi_estimator, xi_threshold)
+    elif name == "polar":
+        if cell is None:
+            raise UserError("the polar figure needs --cell DIR (a reduced cell directory)")
+        fig = fig_polar(cell_angular(cell))
+    elif name == "anisotropy":
+        fig = fig_anisotropy(read_table(observables, "observables"))
+    elif name == "network":
+        fig = fig_network(read_table(observables, "observables"))
+    elif name == "collapse":
+        fig = fig_collapse(read_table(collapse, "collapse"), xi_estimator)
+    elif name == "collapse_estimators":
+        fig = fig_collapse_estimators(read_table(collapse, "collapse"))
+    else:
+        fig = fig_speed_vs_error(read_table(speed_vs_error, "speed-vs-error"))
+    return save(fig, out)

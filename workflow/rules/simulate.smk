@@ -1,0 +1,94 @@
+# Stage 1: the Contact Dynamics runs (`granular simulate`, SPEC 8).
+# One sheared cell per (e, nu, dt) and one elastic equilibrium run per nu.
+# params.version / params.src make Snakemake rerun a cell when the library's version or the
+# source of the engine changes (rerun trigger "params").
+
+
+rule simulate:
+    """One sheared cell: N grains at packing fraction nu, restitution e, step dt."""
+    input:
+        canonical,
+    output:
+        run="results/cells/e={e}/nu={nu}/dt={dt}/run.json",
+        series="results/cells/e={e}/nu={nu}/dt={dt}/series.parquet",
+        contacts="results/cells/e={e}/nu={nu}/dt={dt}/contacts.parquet",
+        grains="results/cells/e={e}/nu={nu}/dt={dt}/grains.parquet",
+    log:
+        "results/logs/simulate/e={e}/nu={nu}/dt={dt}.log",
+    benchmark:
+        "results/benchmarks/simulate/e={e}/nu={nu}/dt={dt}.tsv"
+    conda:
+        "../envs/granular.yaml"
+    threads: config["threads"]
+    resources:
+        runtime=cell_runtime,
+        mem_mb=sim_mem_mb,
+        cpus_per_task=lambda wc, threads: threads,
+    params:
+        out=lambda wc: cell_dir(wc.e, wc.nu, wc.dt),
+        n_grains=config["n_grains"],
+        seed=config["seed"],
+        poly=config["polydispersity"],
+        strain=SHEAR["strain"],
+        transient=SHEAR["transient"],
+        extra=" ".join(
+            [
+                opt("--tol", SHEAR.get("tol")),
+                opt("--max-iter", SHEAR.get("max_iter")),
+                opt("--sample-every", SHEAR.get("sample_every")),
+            ]
+        ),
+        version=VERSION,
+        src=SRC["simulate"],
+    shell:
+        "NUMBA_NUM_THREADS={threads} granular simulate"
+        " --e {wildcards.e} --nu {wildcards.nu} --dt {wildcards.dt} --out {params.out}"
+        " --n-grains {params.n_grains} --strain {params.strain}"
+        " --transient {params.transient} --seed {params.seed}"
+        " --polydispersity {params.poly} {params.extra} --threads {threads}"
+        " > {log} 2>&1"
+
+
+rule equilibrate:
+    """Elastic (e = 1) unsheared run at packing fraction nu: chi(nu) and xi_el(nu)."""
+    input:
+        canonical,
+    output:
+        run="results/equilibrium/nu={nu}/run.json",
+        series="results/equilibrium/nu={nu}/series.parquet",
+        contacts="results/equilibrium/nu={nu}/contacts.parquet",
+        grains="results/equilibrium/nu={nu}/grains.parquet",
+    log:
+        "results/logs/equilibrate/nu={nu}.log",
+    benchmark:
+        "results/benchmarks/equilibrate/nu={nu}.tsv"
+    conda:
+        "../envs/granular.yaml"
+    threads: config["threads"]
+    resources:
+        runtime=eq_runtime,
+        mem_mb=sim_mem_mb,
+        cpus_per_task=lambda wc, threads: threads,
+    params:
+        out=lambda wc: eq_dir(wc.nu),
+        n_grains=config["n_grains"],
+        seed=config["seed"],
+        poly=config["polydispersity"],
+        time=EQUIL["time"],
+        dt=EQUIL["dt"],
+        extra=" ".join(
+            [
+                opt("--T0", EQUIL.get("T0")),
+                opt("--transient", EQUIL.get("transient")),
+                opt("--tol", EQUIL.get("tol")),
+                opt("--sample-every", EQUIL.get("sample_every")),
+            ]
+        ),
+        version=VERSION,
+        src=SRC["simulate"],
+    shell:
+        "NUMBA_NUM_THREADS={threads} granular simulate"
+        " --shear-rate 0 --e 1 --nu {wildcards.nu} --dt {params.dt} --time {params.time}"
+        " --out {params.out} --n-grains {params.n_grains} --seed {params.seed}"
+        " --polydispersity {params.poly} {params.extra} --threads {threads}"
+        " > {log} 2>&1"

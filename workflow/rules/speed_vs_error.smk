@@ -1,0 +1,122 @@
+# Stage 5: speed against error (issue 5). Chosen cells are run over a set of (dt, tol);
+# errors of p^s, s^s and z are taken against the finest (dt, tol) run of each cell and set
+# against the wall time per unit strain. The sweep's cells live apart from the study's
+# (their strain and tol differ): results/speed_vs_error/cells/e=/nu=/dt=/tol=/.
+
+
+rule simulate_sweep:
+    """One run of the speed-vs-error sweep (the cell at a given dt and solver tol)."""
+    input:
+        canonical,
+    output:
+        run="results/speed_vs_error/cells/e={e}/nu={nu}/dt={dt}/tol={tol}/run.json",
+        series="results/speed_vs_error/cells/e={e}/nu={nu}/dt={dt}/tol={tol}/series.parquet",
+        contacts="results/speed_vs_error/cells/e={e}/nu={nu}/dt={dt}/tol={tol}/contacts.parquet",
+        grains="results/speed_vs_error/cells/e={e}/nu={nu}/dt={dt}/tol={tol}/grains.parquet",
+    log:
+        "results/logs/simulate_sweep/e={e}/nu={nu}/dt={dt}/tol={tol}.log",
+    benchmark:
+        "results/benchmarks/simulate_sweep/e={e}/nu={nu}/dt={dt}/tol={tol}.tsv"
+    conda:
+        "../envs/granular.yaml"
+    threads: config["threads"]
+    resources:
+        runtime=sweep_runtime,
+        mem_mb=sim_mem_mb,
+        cpus_per_task=lambda wc, threads: threads,
+    params:
+        out=lambda wc: sweep_dir(wc.e, wc.nu, wc.dt, wc.tol),
+        n_grains=config["n_grains"],
+        seed=config["seed"],
+        poly=config["polydispersity"],
+        strain=SWEEP["strain"],
+        transient=SWEEP["transient"],
+        extra=" ".join(
+            [
+                opt("--max-iter", SWEEP.get("max_iter")),
+                opt("--sample-every", SHEAR.get("sample_every")),
+            ]
+        ),
+        version=VERSION,
+        src=SRC["simulate"],
+    shell:
+        "NUMBA_NUM_THREADS={threads} granular simulate"
+        " --e {wildcards.e} --nu {wildcards.nu} --dt {wildcards.dt} --tol {wildcards.tol}"
+        " --out {params.out} --n-grains {params.n_grains} --strain {params.strain}"
+        " --transient {params.transient} --seed {params.seed}"
+        " --polydispersity {params.poly} {params.extra} --threads {threads}"
+        " > {log} 2>&1"
+
+
+rule reduce_sweep:
+    """Observables of one sweep run, against the elastic run at its nu."""
+    input:
+        canonical,
+        run="results/speed_vs_error/cells/e={e}/nu={nu}/dt={dt}/tol={tol}/run.json",
+        series="results/speed_vs_error/cells/e={e}/nu={nu}/dt={dt}/tol={tol}/series.parquet",
+        contacts="results/speed_vs_error/cells/e={e}/nu={nu}/dt={dt}/tol={tol}/contacts.parquet",
+        grains="results/speed_vs_error/cells/e={e}/nu={nu}/dt={dt}/tol={tol}/grains.parquet",
+        eq="results/equilibrium/nu={nu}/observables.json",
+    output:
+        "results/speed_vs_error/cells/e={e}/nu={nu}/dt={dt}/tol={tol}/observables.json",
+    log:
+        "results/logs/reduce_sweep/e={e}/nu={nu}/dt={dt}/tol={tol}.log",
+    conda:
+        "../envs/granular.yaml"
+    threads: 1
+    resources:
+        runtime=30,
+        mem_mb=sim_mem_mb,
+    params:
+        dir=lambda wc: sweep_dir(wc.e, wc.nu, wc.dt, wc.tol),
+        eq=lambda wc: eq_dir(wc.nu),
+        version=VERSION,
+        src=SRC["reduce"],
+    shell:
+        "NUMBA_NUM_THREADS={threads} granular reduce {params.dir}"
+        " --equilibrium {params.eq} --out {output} > {log} 2>&1"
+
+
+rule speed_vs_error_table:
+    """results/tables/speed_vs_error.csv: one row per sweep run, errors against the finest."""
+    input:
+        obs=[f"{sweep_dir(*p)}/observables.json" for p in SWEEP_POINTS],
+        runs=[f"{sweep_dir(*p)}/run.json" for p in SWEEP_POINTS],
+    output:
+        report(
+            "results/tables/speed_vs_error.csv",
+            caption="../report/speed_vs_error_table.rst",
+            category="Tables",
+        ),
+    log:
+        "results/logs/speed_vs_error.log",
+    conda:
+        "../envs/granular.yaml"
+    params:
+        dirs=" ".join(sweep_dir(*p) for p in SWEEP_POINTS),
+        version=VERSION,
+        src=SRC["speed_vs_error"],
+    shell:
+        "granular speed-vs-error {params.dirs} --out {output} > {log} 2>&1"
+
+
+rule figure_speed_vs_error:
+    """Error of p^s, s^s and z against wall time per unit strain."""
+    input:
+        "results/tables/speed_vs_error.csv",
+    output:
+        png=report(
+            "results/figures/speed_vs_error.png",
+            caption="../report/speed_vs_error.rst",
+            category="Figures",
+            subcategory="Numerics",
+        ),
+        pdf="results/figures/speed_vs_error.pdf",
+    log:
+        "results/logs/figures/speed_vs_error.log",
+    conda:
+        "../envs/granular.yaml"
+    params:
+        src=SRC["plot"],
+    shell:
+        "granular plot speed_vs_error --speed-vs-error {input} --out {output.png} > {log} 2>&1"
