@@ -1,0 +1,85 @@
+"""Reduce one cell's tables to observables.json (SPEC sections 4 and 8).
+
+granular reduce DIR [--equilibrium EQDIR] [--out FILE]
+
+Reads DIR/run.json and DIR/{series,contacts,grains}.parquet and writes every observable with
+its standard error (key + "_err") to FILE (default DIR/observables.json), NaN as null.
+Histograms for the figures (C(theta), F_bc(theta), P(f), C(r)) go next to it, in
+FILE with the suffix ".distributions.json". For a sheared cell, EQDIR is the reduced elastic
+equilibrium run at the same nu (reduce it first): it gives chi(nu) and xi_el.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+
+from granular.errors import UserError
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("dir", metavar="DIR", help="cell directory written by granular simulate")
+    parser.add_argument(
+        "--equilibrium",
+        metavar="EQDIR",
+        default=None,
+        help="reduced elastic equilibrium run at the same nu (gives chi and xi_el)",
+    )
+    parser.add_argument(
+        "--out", metavar="FILE", default=None, help="output file (default DIR/observables.json)"
+    )
+
+
+def _jsonable(v):
+    """Plain JSON types; NaN and infinities become null."""
+    if isinstance(v, dict):
+        return {str(k): _jsonable(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple, np.ndarray)):
+        return [_jsonable(x) for x in (v.tolist() if isinstance(v, np.ndarray) else v)]
+    if isinstance(v, (bool, np.bool_)):
+        return bool(v)
+    if isinstance(v, (int, np.integer)):
+        return int(v)
+    if isinstance(v, (float, np.floating)):
+        v = float(v)
+        return v if math.isfinite(v) else None
+    return v
+
+
+def write_json_atomic(path, data) -> None:
+    """Write ``data`` as JSON to ``path`` through a temporary file and os.replace."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        tmp.write_text(json.dumps(_jsonable(data), indent=1, allow_nan=False) + "\n")
+        os.replace(tmp, path)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise UserError(
+            f"cannot write {str(path)!r} ({exc.strerror or type(exc).__name__})"
+        ) from None
+
+
+def distributions_path(out) -> Path:
+    """Sidecar file of the histograms.
+
+    ``observables.json`` -> ``observables.distributions.json``.
+    """
+    out = Path(out)
+    return out.with_name(out.stem + ".distributions.json")
+
+
+def main(args) -> int:
+    from granular.reduce import reduce_cell  # numba kernels compile on first use only
+
+    out = Path(args.out) if args.out else Path(args.dir) / "observables.json"
+    if not out.parent.is_dir():
+        raise UserError(f"output directory {str(out.parent)!r} does not exist")
+    obs, dists = reduce_cell(args.dir, args.equilibrium)
+    write_json_atomic(distributions_path(out), dists)
+    write_json_atomic(out, obs)
+    return 0
