@@ -1,0 +1,3 @@
+from granular.cli import main
+
+raise SystemExit(main())

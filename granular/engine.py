@@ -1,0 +1,392 @@
+"""The Contact Dynamics time loop: compiled steps over a Lees–Edwards box.
+
+:func:`run_steps` advances the state by ``nsteps`` steps entirely in compiled code (SPEC 2):
+Verlet list upkeep, candidate contacts, the impulse solve (``granular.solver``), per-step
+observables for the series table and, optionally, the contact rows of the first step.
+:class:`Engine` keeps the state between calls and is the Python entry point.
+
+Per-step series (SPEC 3), from the pre-step state and the step's impulses:
+
+- ``T`` from pre-step peculiar velocities ``dv = v - u(y)``;
+- ``sigma_kin = (1/V) sum m dv dv``; ``sigma_s = (1/V) sum_{P>0} n n dist P/dt``;
+  ``sigma_bc = (1/V) sum_{P>0} n n dist F_bc``, ``F_bc = (1+e) mu max(0, -u_n-)/dt``
+  (lab axes, compression positive, so ``sigma_xy < 0`` under positive shear);
+- ``dissipated = -sum_a P_a (u_n-_a + u_n+_a) / 2``: the exact kinetic-energy change of the
+  step's impulses, measured on relative velocities (so the shear work done through the
+  Lees–Edwards images is not counted as dissipation).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from granular.lees_edwards import wrap
+from granular.neighbours import build_pairs, carry_over
+from granular.solver import add_violated, find_candidates, solve
+
+# float columns of the per-step series block returned by run_steps
+SF_T, SF_TEMP = 0, 1
+SF_S, SF_BC, SF_KIN = 2, 5, 8  # each followed by xx, yy, xy
+SF_RES, SF_OVL, SF_DISS = 11, 12, 13
+N_SF = 14
+# integer columns
+SI_CAND, SI_CONT, SI_PERS, SI_COLL, SI_ITER, SI_CONV, SI_UPD, SI_REB = range(8)
+N_SI = 8
+
+
+@njit(cache=True)
+def run_steps(
+    x, y, vx, vy, rad, m, inv_m, L, shear_rate, dt, e, step0, nsteps,
+    pi, pj, pairP, disp, since, skin, tol, max_iter, by_cluster, warm_start, sample_first,
+    ser_f, ser_i,
+):  # fmt: skip
+    """Advance ``nsteps`` CD steps from step index ``step0`` (time ``step0 * dt``).
+
+    State arrays (N,) are updated in place: positions ``x, y`` (inside the box), lab-frame
+    velocities ``vx, vy``. ``pi, pj, pairP`` is the Verlet list with the previous step's
+    impulse per pair; ``disp`` (N, 2) the peculiar displacement since the last rebuild and
+    ``since`` (1,) the time since it (negative: no list built yet). ``ser_f``
+    (nsteps, N_SF) and ``ser_i`` (nsteps, N_SI) receive the per-step series. If ``sample_first``, the contacts with P > 0 of the first
+    step are returned.
+
+    Returns ``(pi, pj, pairP, sample)`` where sample is a tuple of arrays
+    ``(i, j, nx, ny, dist, P, un_pre, un_post, f_bc, persistent, image)``.
+    """
+    n = x.shape[0]
+    V = L * L
+    gdL = shear_rate * L
+    dmax = 2.0 * rad.max()
+    dmean = 2.0 * rad.mean()
+    rc = dmax + skin
+    mtot = m.sum()
+    parent = np.zeros(n, dtype=np.int64)
+    cap = pi.shape[0] + 16
+    c_pair = np.empty(cap, dtype=np.int64)
+    c_i = np.empty(cap, dtype=np.int32)
+    c_j = np.empty(cap, dtype=np.int32)
+    c_nx = np.empty(cap)
+    c_ny = np.empty(cap)
+    c_dist = np.empty(cap)
+    c_gap = np.empty(cap)
+    c_un = np.empty(cap)
+    c_img = np.empty(cap, dtype=np.int8)
+    c_mu = np.empty(cap)
+    c_b = np.empty(cap)
+    c_P = np.empty(cap)
+    c_Pprev = np.empty(cap)
+    idx = np.empty(cap, dtype=np.int64)
+    near = np.empty(cap, dtype=np.int64)
+    near_un = np.empty(cap)
+    s_i = np.empty(0, dtype=np.int32)
+    s_j = np.empty(0, dtype=np.int32)
+    s_nx = np.empty(0)
+    s_ny = np.empty(0)
+    s_dist = np.empty(0)
+    s_P = np.empty(0)
+    s_unpre = np.empty(0)
+    s_unpost = np.empty(0)
+    s_fbc = np.empty(0)
+    s_pers = np.empty(0, dtype=np.bool_)
+    s_img = np.empty(0, dtype=np.int8)
+
+    for it in range(nsteps):
+        step = step0 + it
+        t = step * dt
+        delta = np.fmod(gdL * t, L)
+
+        # pre-step peculiar velocities: temperature, kinetic stress, speed scale
+        ekin2 = 0.0
+        kxx = 0.0
+        kyy = 0.0
+        kxy = 0.0
+        cmax2 = 0.0
+        for i in range(n):
+            cx = vx[i] - shear_rate * (y[i] - 0.5 * L)
+            cy = vy[i]
+            c2 = cx * cx + cy * cy
+            ekin2 += m[i] * c2
+            kxx += m[i] * cx * cx
+            kyy += m[i] * cy * cy
+            kxy += m[i] * cx * cy
+            if c2 > cmax2:
+                cmax2 = c2
+        temp = ekin2 / mtot
+        vscale = 2.0 * np.sqrt(cmax2) + shear_rate * dmax
+        # open pairs within skin_c could be shut by a neighbour's push within the step
+        skin_c = dt * vscale
+        # closed-or-touching tolerance for candidates, far below any physical gap
+        eps_c = 1e-9 * dmean
+
+        # Verlet list upkeep: bound on any pair's relative displacement since the build
+        maxd2 = 0.0
+        for i in range(n):
+            d2 = disp[i, 0] * disp[i, 0] + disp[i, 1] * disp[i, 1]
+            if d2 > maxd2:
+                maxd2 = d2
+        bound = 2.0 * np.sqrt(maxd2) + shear_rate * rc * since[0] + 2.0 * skin_c
+        rebuilt = 0
+        if bound > skin or since[0] < 0.0:
+            npi, npj = build_pairs(x, y, L, delta, rc)
+            pairP = carry_over(pi, pj, pairP, npi, npj, n)
+            pi = npi
+            pj = npj
+            disp[:, :] = 0.0
+            since[0] = 0.0
+            rebuilt = 1
+            if pi.shape[0] + 16 > cap:
+                cap = 2 * pi.shape[0] + 16
+                c_pair = np.empty(cap, dtype=np.int64)
+                c_i = np.empty(cap, dtype=np.int32)
+                c_j = np.empty(cap, dtype=np.int32)
+                c_nx = np.empty(cap)
+                c_ny = np.empty(cap)
+                c_dist = np.empty(cap)
+                c_gap = np.empty(cap)
+                c_un = np.empty(cap)
+                c_img = np.empty(cap, dtype=np.int8)
+                c_mu = np.empty(cap)
+                c_b = np.empty(cap)
+                c_P = np.empty(cap)
+                c_Pprev = np.empty(cap)
+                idx = np.empty(cap, dtype=np.int64)
+                near = np.empty(cap, dtype=np.int64)
+                near_un = np.empty(cap)
+
+        nc, nn = find_candidates(
+            x, y, vx, vy, rad, inv_m, pi, pj, pairP, L, delta, shear_rate, dt, e, eps_c,
+            skin_c, c_pair, c_i, c_j, c_nx, c_ny, c_dist, c_gap, c_un, c_img, c_mu, c_b, c_P,
+            c_Pprev, warm_start, near, near_un,
+        )  # fmt: skip
+
+        # reference approach speed of the convergence criterion
+        s2 = 0.0
+        ncl = 0
+        maxovl = 0.0
+        for a in range(nc):
+            if c_un[a] < 0.0:
+                s2 += c_un[a] * c_un[a]
+                ncl += 1
+            if -c_gap[a] > maxovl:
+                maxovl = -c_gap[a]
+        vfloor = 1e-6 * (np.sqrt(temp) + shear_rate * dmean) + 1e-300
+        vref = np.sqrt(s2 / ncl) if ncl > 0 else vfloor
+        if vref < vfloor:
+            vref = vfloor
+
+        iters, resid, ok, updates = solve(
+            nc, c_i, c_j, c_nx, c_ny, c_img, c_mu, c_b, c_P, vx, vy, inv_m, gdL, tol,
+            max_iter, vref, by_cluster, parent, idx, True,
+        )  # fmt: skip
+        # open pairs that the solved velocities would shut join the problem; re-solve
+        for _round in range(20):
+            nc_new = add_violated(
+                nc, nn, near, near_un, x, y, vx, vy, rad, inv_m, pi, pj, pairP, L, delta,
+                shear_rate, dt, c_pair, c_i, c_j, c_nx, c_ny, c_dist, c_gap, c_un, c_img,
+                c_mu, c_b, c_P, c_Pprev,
+            )  # fmt: skip
+            if nc_new == nc:
+                break
+            nc = nc_new
+            it2, res2, ok2, upd2 = solve(
+                nc, c_i, c_j, c_nx, c_ny, c_img, c_mu, c_b, c_P, vx, vy, inv_m, gdL, tol,
+                max_iter, vref, by_cluster, parent, idx, False,
+            )  # fmt: skip
+            iters += it2
+            resid = res2
+            ok = ok and ok2
+            updates += upd2
+
+        # impulses of this step become the next step's warm start / persistence reference
+        for k in range(pairP.shape[0]):
+            pairP[k] = 0.0
+        sxx = 0.0
+        syy = 0.0
+        sxy = 0.0
+        bxx = 0.0
+        byy = 0.0
+        bxy = 0.0
+        diss = 0.0
+        ncont = 0
+        npers = 0
+        ncoll = 0
+        for a in range(nc):
+            p = c_P[a]
+            pairP[c_pair[a]] = p
+            if p > 0.0:
+                i = c_i[a]
+                j = c_j[a]
+                nx = c_nx[a]
+                ny = c_ny[a]
+                unp = (vx[j] + c_img[a] * gdL - vx[i]) * nx + (vy[j] - vy[i]) * ny
+                diss -= 0.5 * p * (c_un[a] + unp)
+                f = p / dt * c_dist[a]
+                sxx += f * nx * nx
+                syy += f * ny * ny
+                sxy += f * nx * ny
+                approach = -c_un[a] if c_un[a] < 0.0 else 0.0
+                fb = (1.0 + e) * c_mu[a] * approach / dt * c_dist[a]
+                bxx += fb * nx * nx
+                byy += fb * ny * ny
+                bxy += fb * nx * ny
+                ncont += 1
+                if c_Pprev[a] > 0.0:
+                    npers += 1
+                if c_un[a] < 0.0:
+                    ncoll += 1
+
+        if sample_first and it == 0:
+            s_i = np.empty(ncont, dtype=np.int32)
+            s_j = np.empty(ncont, dtype=np.int32)
+            s_nx = np.empty(ncont)
+            s_ny = np.empty(ncont)
+            s_dist = np.empty(ncont)
+            s_P = np.empty(ncont)
+            s_unpre = np.empty(ncont)
+            s_unpost = np.empty(ncont)
+            s_fbc = np.empty(ncont)
+            s_pers = np.empty(ncont, dtype=np.bool_)
+            s_img = np.empty(ncont, dtype=np.int8)
+            q = 0
+            for a in range(nc):
+                p = c_P[a]
+                if p > 0.0:
+                    i = c_i[a]
+                    j = c_j[a]
+                    s_i[q] = i
+                    s_j[q] = j
+                    s_nx[q] = c_nx[a]
+                    s_ny[q] = c_ny[a]
+                    s_dist[q] = c_dist[a]
+                    s_P[q] = p
+                    s_unpre[q] = c_un[a]
+                    s_unpost[q] = (vx[j] + c_img[a] * gdL - vx[i]) * c_nx[a] + (
+                        vy[j] - vy[i]
+                    ) * c_ny[a]
+                    approach = -c_un[a] if c_un[a] < 0.0 else 0.0
+                    s_fbc[q] = (1.0 + e) * c_mu[a] * approach / dt
+                    s_pers[q] = c_Pprev[a] > 0.0
+                    s_img[q] = c_img[a]
+                    q += 1
+
+        ser_f[it, SF_T] = t
+        ser_f[it, SF_TEMP] = temp
+        ser_f[it, SF_S] = sxx / V
+        ser_f[it, SF_S + 1] = syy / V
+        ser_f[it, SF_S + 2] = sxy / V
+        ser_f[it, SF_BC] = bxx / V
+        ser_f[it, SF_BC + 1] = byy / V
+        ser_f[it, SF_BC + 2] = bxy / V
+        ser_f[it, SF_KIN] = kxx / V
+        ser_f[it, SF_KIN + 1] = kyy / V
+        ser_f[it, SF_KIN + 2] = kxy / V
+        ser_f[it, SF_RES] = resid
+        ser_f[it, SF_OVL] = maxovl / dmean
+        ser_f[it, SF_DISS] = diss
+        ser_i[it, SI_CAND] = nc
+        ser_i[it, SI_CONT] = ncont
+        ser_i[it, SI_PERS] = npers
+        ser_i[it, SI_COLL] = ncoll
+        ser_i[it, SI_ITER] = iters
+        ser_i[it, SI_CONV] = 1 if ok else 0
+        ser_i[it, SI_UPD] = updates
+        ser_i[it, SI_REB] = rebuilt
+
+        # drift with the post-step velocities, then the Lees–Edwards wrap
+        delta_new = np.fmod(gdL * ((step + 1) * dt), L)
+        for i in range(n):
+            disp[i, 0] += (vx[i] - shear_rate * (y[i] - 0.5 * L)) * dt
+            disp[i, 1] += vy[i] * dt
+            xi = x[i] + dt * vx[i]
+            yi = y[i] + dt * vy[i]
+            xi, yi, vxi = wrap(xi, yi, vx[i], L, delta_new, shear_rate)
+            x[i] = xi
+            y[i] = yi
+            vx[i] = vxi
+        since[0] += dt
+
+    sample = (s_i, s_j, s_nx, s_ny, s_dist, s_P, s_unpre, s_unpost, s_fbc, s_pers, s_img)
+    return pi, pj, pairP, sample
+
+
+SAMPLE_FIELDS = ("i", "j", "nx", "ny", "dist", "impulse", "un_pre", "un_post", "f_bc",
+                 "persistent", "image")  # fmt: skip
+
+
+class Engine:
+    """State of one CD run and the Python entry point to the compiled loop.
+
+    Parameters
+    ----------
+    x, y, vx, vy, d : arrays (N,)
+        Positions (inside ``[0, L)^2``), lab-frame velocities, diameters. Masses are ``d^2``.
+    L : float
+        Box side. ``shear_rate`` gamma_dot (0 = plain periodic box).
+    dt, e, tol, max_iter :
+        Time step, restitution, solver tolerance and sweep cap (SPEC 2).
+    skin : float
+        Verlet skin (in d). ``by_cluster`` and ``warm_start`` switch the closed-form/cluster
+        solve and the warm start off for benchmarks (the answers stay the same within tol).
+    """
+
+    def __init__(self, x, y, vx, vy, d, L, shear_rate, dt, e, tol=1e-4, max_iter=5000,
+                 skin=0.2, by_cluster=True, warm_start=True, step=0):  # fmt: skip
+        self.x = np.ascontiguousarray(x, dtype=np.float64).copy()
+        self.y = np.ascontiguousarray(y, dtype=np.float64).copy()
+        self.vx = np.ascontiguousarray(vx, dtype=np.float64).copy()
+        self.vy = np.ascontiguousarray(vy, dtype=np.float64).copy()
+        self.d = np.ascontiguousarray(d, dtype=np.float64).copy()
+        self.rad = 0.5 * self.d
+        self.m = self.d**2
+        self.inv_m = 1.0 / self.m
+        self.L = float(L)
+        self.shear_rate = float(shear_rate)
+        self.dt = float(dt)
+        self.e = float(e)
+        self.tol = float(tol)
+        self.max_iter = int(max_iter)
+        self.skin = float(skin)
+        self.by_cluster = bool(by_cluster)
+        self.warm_start = bool(warm_start)
+        self.step = int(step)
+        n = self.x.shape[0]
+        self.pi = np.empty(0, dtype=np.int32)
+        self.pj = np.empty(0, dtype=np.int32)
+        self.pairP = np.empty(0)
+        self.disp = np.zeros((n, 2))
+        self.since = np.full(1, -1.0)  # < 0: no Verlet list built yet
+
+    @property
+    def t(self) -> float:
+        return self.step * self.dt
+
+    @property
+    def delta(self) -> float:
+        return float(np.fmod(self.shear_rate * self.L * self.t, self.L))
+
+    def run(self, nsteps: int, sample_first: bool = False):
+        """Advance ``nsteps`` steps. Returns ``(ser_f, ser_i, sample)``; see :func:`run_steps`.
+
+        ``sample`` is a dict of the first step's contact columns if ``sample_first`` else None.
+        """
+        ser_f = np.empty((nsteps, N_SF))
+        ser_i = np.empty((nsteps, N_SI), dtype=np.int64)
+        self.pi, self.pj, self.pairP, sample = run_steps(
+            self.x, self.y, self.vx, self.vy, self.rad, self.m, self.inv_m, self.L,
+            self.shear_rate, self.dt, self.e, self.step, nsteps, self.pi, self.pj, self.pairP,
+            self.disp, self.since, self.skin, self.tol, self.max_iter, self.by_cluster,
+            self.warm_start, sample_first, ser_f, ser_i,
+        )  # fmt: skip
+        self.step += nsteps
+        out = dict(zip(SAMPLE_FIELDS, sample, strict=True)) if sample_first else None
+        return ser_f, ser_i, out
+
+    def kinetic_energy_peculiar(self) -> float:
+        """(1/2) sum m |v - u(y)|^2, in m gamma_dot^2 d^2 (or m T0)."""
+        cx = self.vx - self.shear_rate * (self.y - 0.5 * self.L)
+        return 0.5 * float(np.sum(self.m * (cx**2 + self.vy**2)))
+
+    def momentum_peculiar(self) -> np.ndarray:
+        """sum m (v - u(y)), shape (2,). Conserved when sum m v_y = 0 (see tests)."""
+        cx = self.vx - self.shear_rate * (self.y - 0.5 * self.L)
+        return np.array([np.sum(self.m * cx), np.sum(self.m * self.vy)])

@@ -1,0 +1,33 @@
+"""User-facing errors: one line, non-zero exit, no traceback (see ``granular.cli``)."""
+
+
+class UserError(Exception):
+    """Bad input from the user (a parameter out of range, a missing or foreign file).
+
+    The CLI prints ``granular: error: <message>`` on one line and exits with status 2.
+    The message must name the bad value and the valid range or form.
+    """
+
+
+def check_range(name: str, value, lo=None, hi=None, lo_open=False, hi_open=False):
+    """Raise :class:`UserError` unless ``lo <= value <= hi`` (open ends as flagged).
+
+    Returns ``value`` so it can be used inline.
+    """
+    bad = False
+    if value is None or value != value:  # None or NaN
+        bad = True
+    else:
+        if lo is not None and (value < lo or (lo_open and value == lo)):
+            bad = True
+        if hi is not None and (value > hi or (hi_open and value == hi)):
+            bad = True
+    if bad:
+        left = "(" if (lo_open or lo is None) else "["
+        right = ")" if (hi_open or hi is None) else "]"
+        lo_s = "-inf" if lo is None else f"{lo:g}"
+        hi_s = "inf" if hi is None else f"{hi:g}"
+        raise UserError(
+            f"{name} = {value!r} is out of range; valid range is {left}{lo_s}, {hi_s}{right}"
+        )
+    return value

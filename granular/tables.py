@@ -1,0 +1,218 @@
+"""Parquet tables of one cell: schemas, a buffered atomic writer and validating readers.
+
+SPEC section 3. Three tables per cell:
+
+``contacts.parquet``
+    one row per contact with P > 0 at a sampled step.
+``grains.parquet``
+    one row per grain at a sampled step (pre-step velocities, lab frame).
+``series.parquet``
+    one row per step: time, strain, temperature, instantaneous stresses, solver statistics.
+
+Every file carries key/value metadata ``granular.schema`` (:data:`SCHEMA_VERSION`),
+``granular.version``, ``granular.threads`` and ``granular.params`` (JSON of the run
+parameters). Files are written to ``<name>.parquet.part`` and renamed on a clean close, so a
+killed run never leaves a file that looks complete.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from granular import __version__
+from granular.errors import UserError
+
+SCHEMA_VERSION = "1"
+
+CONTACTS = pa.schema(
+    [
+        ("step", pa.int64()),
+        ("i", pa.int32()),
+        ("j", pa.int32()),
+        ("nx", pa.float64()),  # unit normal from i to j (to j's Lees-Edwards image)
+        ("ny", pa.float64()),
+        ("dist", pa.float64()),  # centre distance sigma_ij  [d]
+        ("impulse", pa.float64()),  # P  [m gamma_dot d]
+        ("force", pa.float64()),  # F = P / dt  [m gamma_dot^2 d]
+        ("un_pre", pa.float64()),  # (v_j - v_i).n before the step  [gamma_dot d]
+        ("un_post", pa.float64()),  # after the step
+        ("f_bc", pa.float64()),  # (1 + e) mu max(0, -un_pre) / dt
+        ("persistent", pa.bool_()),  # the pair also had P > 0 at the previous step
+        ("image", pa.int8()),  # Lees-Edwards image of j seen from i: -1, 0, +1
+    ]
+)
+
+GRAINS = pa.schema(
+    [
+        ("step", pa.int64()),
+        ("i", pa.int32()),
+        ("x", pa.float64()),
+        ("y", pa.float64()),
+        ("vx", pa.float64()),
+        ("vy", pa.float64()),
+        ("d", pa.float64()),
+        ("m", pa.float64()),
+    ]
+)
+
+_SERIES_FIELDS = [
+    ("step", pa.int64()),
+    ("t", pa.float64()),
+    ("strain", pa.float64()),
+    ("T", pa.float64()),  # granular temperature, m T = <m_i |dv_i|^2>  (SPEC 4)
+]
+for _kind in ("s", "bc", "kin"):
+    for _comp in ("xx", "yy", "xy"):
+        _SERIES_FIELDS.append((f"sigma_{_kind}_{_comp}", pa.float64()))
+_SERIES_FIELDS += [
+    ("n_candidates", pa.int32()),  # candidate contacts entering the solver
+    ("n_contacts", pa.int32()),  # contacts with P > 0
+    ("n_persistent", pa.int32()),  # contacts with P > 0 at this and the previous step
+    ("n_collisions", pa.int32()),  # contacts with P > 0 and un_pre < 0
+    ("iterations", pa.int32()),  # Gauss-Seidel sweeps of the slowest cluster
+    ("residual", pa.float64()),  # final dimensionless residual of the slowest cluster
+    ("converged", pa.bool_()),
+    ("max_overlap", pa.float64()),  # max(-gap) / mean diameter before the step
+    ("dissipated", pa.float64()),  # energy dissipated by the step's impulses  [m gamma_dot^2 d^2]
+]
+SERIES = pa.schema(_SERIES_FIELDS)
+
+SCHEMAS = {"contacts": CONTACTS, "grains": GRAINS, "series": SERIES}
+
+# integer ids are dictionary-encoded where that pays (SPEC 3)
+_DICT_COLUMNS = {"contacts": ["i", "j", "image"], "grains": ["i"], "series": []}
+
+
+def file_metadata(params: dict, threads: int) -> dict[bytes, bytes]:
+    """Key/value metadata stored in every table of a run."""
+    return {
+        b"granular.schema": SCHEMA_VERSION.encode(),
+        b"granular.version": __version__.encode(),
+        b"granular.threads": str(int(threads)).encode(),
+        b"granular.params": json.dumps(params, sort_keys=True, default=float).encode(),
+    }
+
+
+class TableWriter:
+    """Buffered, atomic Parquet writer for one table.
+
+    Rows are appended as dicts of equal-length arrays (:meth:`append`); they are flushed as
+    one row group once ``row_group_rows`` rows have accumulated, so row groups stay large.
+    Use as a context manager: the file appears under its final name only on a clean exit;
+    an exception (or a kill) leaves at most a ``.part`` file, which is removed on exceptions.
+    """
+
+    def __init__(self, path, table: str, metadata: dict[bytes, bytes], row_group_rows=1 << 20):
+        self.path = Path(path)
+        self.table = table
+        self.schema = SCHEMAS[table].with_metadata(metadata)
+        self.row_group_rows = int(row_group_rows)
+        self._tmp = self.path.with_name(self.path.name + ".part")
+        self._buf: list[dict] = []
+        self._nbuf = 0
+        self._writer = None
+        self.rows = 0
+
+    def __enter__(self):
+        self._writer = pq.ParquetWriter(
+            self._tmp,
+            self.schema,
+            compression="zstd",
+            use_dictionary=_DICT_COLUMNS[self.table] or False,
+        )
+        return self
+
+    def append(self, columns: dict) -> None:
+        n = len(next(iter(columns.values())))
+        if n == 0:
+            return
+        self._buf.append(columns)
+        self._nbuf += n
+        if self._nbuf >= self.row_group_rows:
+            self.flush()
+
+    def flush(self) -> None:
+        if not self._buf:
+            return
+        arrays = []
+        for f in self.schema:
+            col = np.concatenate([np.asarray(b[f.name]) for b in self._buf])
+            arrays.append(pa.array(col, type=f.type))
+        self._writer.write_table(pa.Table.from_arrays(arrays, schema=self.schema))
+        self.rows += self._nbuf
+        self._buf, self._nbuf = [], 0
+
+    def __exit__(self, exc_type, exc, tb):
+        if exc_type is None:
+            self.flush()
+            self._writer.close()
+            os.replace(self._tmp, self.path)
+        else:
+            try:
+                self._writer.close()
+            finally:
+                self._tmp.unlink(missing_ok=True)
+        return False
+
+
+def open_table(path, table: str) -> pq.ParquetFile:
+    """Open a table for streaming reads, checking that it is one of ours and of this schema.
+
+    Raises :class:`UserError` (one line) if the file is missing, truncated, not Parquet, or
+    written with another schema version or other columns.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise UserError(f"{table} table {str(path)!r} does not exist")
+    try:
+        pf = pq.ParquetFile(path)
+    except Exception as exc:  # pyarrow raises several types for corrupt files
+        raise UserError(
+            f"{str(path)!r} is not a readable Parquet file ({type(exc).__name__})"
+        ) from None
+    meta = pf.schema_arrow.metadata or {}
+    ver = meta.get(b"granular.schema")
+    if ver is None:
+        raise UserError(f"{str(path)!r} was not written by granular (no granular.schema metadata)")
+    if ver.decode() != SCHEMA_VERSION:
+        raise UserError(
+            f"{str(path)!r} has table schema version {ver.decode()!r}; "
+            f"this granular reads version {SCHEMA_VERSION!r}"
+        )
+    want = SCHEMAS[table]
+    have = pf.schema_arrow
+    missing = [n for n in want.names if n not in have.names]
+    if missing:
+        raise UserError(f"{str(path)!r} is missing {table} columns {missing}")
+    return pf
+
+
+def table_params(pf: pq.ParquetFile) -> dict:
+    """The run parameters stored in a table's metadata."""
+    meta = pf.schema_arrow.metadata or {}
+    return json.loads(meta.get(b"granular.params", b"{}"))
+
+
+def iter_batches(pf: pq.ParquetFile, columns=None, batch_size=1 << 18):
+    """Yield record batches (column subsets) of a table as dicts of numpy arrays."""
+    for batch in pf.iter_batches(columns=columns, batch_size=batch_size):
+        yield {
+            name: batch.column(k).to_numpy(zero_copy_only=False)
+            for k, name in enumerate(batch.schema.names)
+        }
+
+
+def read_columns(path, table: str, columns=None) -> dict[str, np.ndarray]:
+    """Read whole columns of a (small) table as numpy arrays. Validates like :func:`open_table`."""
+    pf = open_table(path, table)
+    try:
+        t = pf.read(columns=columns)
+    except Exception as exc:
+        raise UserError(f"{str(path)!r} could not be read ({type(exc).__name__})") from None
+    return {name: t.column(name).to_numpy(zero_copy_only=False) for name in t.column_names}

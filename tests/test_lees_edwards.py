@@ -1,0 +1,103 @@
+"""Geometry of the Lees–Edwards box: property tests against brute-force image search."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from granular.lees_edwards import separation, wrap_array
+from granular.neighbours import build_pairs, carry_over
+
+coords = st.floats(0.0, 1.0, allow_nan=False, exclude_max=True)
+
+
+def brute_separation(xi, yi, xj, yj, L, delta):
+    """Nearest of the 3x3 images of j (x shift k*delta for the y-image k), by enumeration."""
+    best = None
+    for k in (-1, 0, 1):
+        for mx in (-1, 0, 1, 2, -2):
+            dx = xj + k * delta + mx * L - xi
+            dy = yj + k * L - yi
+            r2 = dx * dx + dy * dy
+            if best is None or r2 < best[0]:
+                best = (r2, dx, dy, k)
+    return best[1:]
+
+
+@settings(max_examples=300, deadline=None)
+@given(coords, coords, coords, coords, coords, st.floats(5.0, 40.0))
+def test_separation_is_nearest_image(a, b, c, d, frac, L):
+    xi, yi, xj, yj = a * L, b * L, c * L, d * L
+    delta = frac * L
+    dx, dy, k = separation(xi, yi, xj, yj, L, delta)
+    bx, by, bk = brute_separation(xi, yi, xj, yj, L, delta)
+    # within the interaction range (< L/2) the y-then-x minimum image is the nearest copy
+    if np.hypot(bx, by) < 0.45 * L:
+        assert np.isclose(dx, bx, atol=1e-9 * L) and np.isclose(dy, by, atol=1e-9 * L)
+        assert k == bk
+
+
+@settings(max_examples=200, deadline=None)
+@given(coords, coords, coords, coords, coords, st.floats(5.0, 40.0))
+def test_separation_antisymmetric(a, b, c, d, frac, L):
+    xi, yi, xj, yj = a * L, b * L, c * L, d * L
+    delta = frac * L
+    dx, dy, k = separation(xi, yi, xj, yj, L, delta)
+    ex, ey, kk = separation(xj, yj, xi, yi, L, delta)
+    if abs(abs(yj - yi) - 0.5 * L) > 1e-6 * L and abs(abs(dx) - 0.5 * L) > 1e-6 * L:
+        assert np.isclose(dx, -ex, atol=1e-9 * L) and np.isclose(dy, -ey, atol=1e-9 * L)
+        assert k == -kk
+
+
+@settings(max_examples=200, deadline=None)
+@given(coords, coords, coords, st.floats(-0.2, 0.2), coords, st.floats(5.0, 40.0))
+def test_wrap_preserves_separation_and_peculiar_velocity(a, b, c, dyfrac, frac, L):
+    """A grain that leaves through y = L or y = 0 is the same physical grain after the wrap."""
+    delta = frac * L
+    gd = 0.7
+    xi, yi = a * L, b * L
+    xj = c * L
+    yj = (1.0 + dyfrac) * L if dyfrac > 0 else dyfrac * L  # just outside the box
+    vx = 0.3
+    xw, yw, vxw = wrap_array([xj], [yj], [vx], L, delta, gd)
+    assert 0.0 <= yw[0] < L and 0.0 <= xw[0] < L
+    # separation to the unwrapped position, measured as a plain periodic-in-x vector
+    dx0 = xj - xi
+    dx0 -= L * np.round(dx0 / L)
+    dy0 = yj - yi
+    if abs(dy0) < 0.5 * L and abs(abs(dx0) - 0.5 * L) > 1e-6 * L:
+        dx, dy, _ = separation(xi, yi, xw[0], yw[0], L, delta)
+        assert np.isclose(dx, dx0, atol=1e-9 * L) and np.isclose(dy, dy0, atol=1e-9 * L)
+    # peculiar velocity v - u(y) is unchanged by the wrap
+    assert np.isclose(vxw[0] - gd * (yw[0] - L / 2), vx - gd * (yj - L / 2), atol=1e-12 * L)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(2, 300), st.floats(0.0, 1.0, exclude_max=True), st.integers(0, 2**31))
+def test_cell_list_equals_all_pairs(n, frac, seed):
+    rng = np.random.default_rng(seed)
+    L = float(rng.uniform(4.5, 25.0))
+    x = rng.uniform(0, L, n)
+    y = rng.uniform(0, L, n)
+    delta = frac * L
+    rc = 1.4
+    pi, pj = build_pairs(x, y, L, delta, rc)
+    i, j = np.triu_indices(n, 1)
+    dx, dy, _ = separation(x[i], y[i], x[j], y[j], L, delta)
+    near = dx * dx + dy * dy < rc * rc
+    want = set(zip(i[near].tolist(), j[near].tolist(), strict=True))
+    got = list(zip(pi.tolist(), pj.tolist(), strict=True))
+    assert len(got) == len(set(got))
+    assert set(got) == want
+    assert got == sorted(got)
+
+
+def test_carry_over_matches_by_pair():
+    old_i = np.array([0, 0, 1, 3], dtype=np.int32)
+    old_j = np.array([1, 4, 2, 5], dtype=np.int32)
+    val = np.array([1.0, 2.0, 3.0, 4.0])
+    new_i = np.array([0, 1, 2, 3], dtype=np.int32)
+    new_j = np.array([4, 2, 3, 5], dtype=np.int32)
+    out = carry_over(old_i, old_j, val, new_i, new_j, 6)
+    assert out.tolist() == [2.0, 3.0, 0.0, 4.0]
