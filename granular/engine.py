@@ -47,8 +47,8 @@ def run_steps(
     velocities ``vx, vy``. ``pi, pj, pairP`` is the Verlet list with the previous step's
     impulse per pair; ``disp`` (N, 2) the peculiar displacement since the last rebuild and
     ``since`` (1,) the time since it (negative: no list built yet). ``ser_f``
-    (nsteps, N_SF) and ``ser_i`` (nsteps, N_SI) receive the per-step series. If ``sample_first``, the contacts with P > 0 of the first
-    step are returned.
+    (nsteps, N_SF) and ``ser_i`` (nsteps, N_SI) receive the per-step series. If
+    ``sample_first``, the contacts with P > 0 of the first step are returned.
 
     Returns ``(pi, pj, pairP, sample)`` where sample is a tuple of arrays
     ``(i, j, nx, ny, dist, P, un_pre, un_post, f_bc, persistent, image)``.
