@@ -26,7 +26,8 @@ import math
 
 import numpy as np
 
-_NEAR = 1e-6  # |r - 1| or |r - q| below this uses a series expansion (cancellation)
+_NEAR = 1e-6  # |r - q| below this: midpoint formula (cancellation in the difference quotient)
+_SERIES = 0.1  # L |r - 1| below this: binomial series (cancellation in the closed forms)
 
 
 def _pow(r, L):
@@ -36,32 +37,53 @@ def _pow(r, L):
     return (abs(r) ** L) * math.cos(math.pi * L)
 
 
+def _near_one(eps: float, L: float, nterms: int = 24) -> tuple[float, float]:
+    """``S = ((1 + eps)^L - 1) / eps`` and ``dS/dr`` by the binomial series (real L).
+
+    Used where ``L |eps| < _SERIES``: the terms fall like ``(L eps)^k / k!``, while the closed
+    forms lose ``~ 1 / (L eps)^2`` of relative precision to cancellation there.
+    """
+    c = L  # C(L, k) eps^(k-1), k = 1
+    d = L * (L - 1.0) / 2.0  # C(L, k) eps^(k-2), k = 2
+    s = c
+    ds = 0.0
+    for k in range(2, nterms + 1):
+        c *= (L - k + 1.0) / k * eps
+        s += c
+        ds += (k - 1.0) * d
+        d *= (L - k) / (k + 1.0) * eps
+    return s, ds
+
+
 def geometric_sum(r: float, L: float) -> float:
-    """``G(r, L) = sum_{l=1}^{L} r^l`` continued to real ``L`` (0 for L <= 0)."""
+    """``G(r, L) = sum_{l=1}^{L} r^l = r (1 - r^L) / (1 - r)`` continued to real ``L``.
+
+    0 for L <= 0; ``L`` at r = 1.
+    """
     r, L = float(r), float(L)
     if not (math.isfinite(r) and math.isfinite(L)):
         return math.nan
     if L <= 0.0 or r == 0.0:
         return 0.0
-    eps = r - 1.0
-    if abs(eps) < _NEAR:
-        # (1 - r^L)/(1 - r) = L + L(L-1)/2 eps + L(L-1)(L-2)/6 eps^2 + O(eps^3)
-        s = L + L * (L - 1.0) / 2.0 * eps + L * (L - 1.0) * (L - 2.0) / 6.0 * eps**2
-        return r * s
+    eps = r - 1.0  # exact for r in [0.5, 2]
+    if abs(L * eps) < _SERIES:
+        return r * _near_one(eps, L)[0]
+    if r > 0.0:
+        return r * math.expm1(L * math.log1p(eps)) / eps
     return r * (1.0 - _pow(r, L)) / (1.0 - r)
 
 
 def weighted_geometric_sum(r: float, L: float) -> float:
-    """``K(r, L) = sum_{l=1}^{L} l r^l`` continued to real ``L`` (0 for L <= 0)."""
+    """``K(r, L) = sum_{l=1}^{L} l r^l = r dG/dr`` continued to real ``L`` (0 for L <= 0)."""
     r, L = float(r), float(L)
     if not (math.isfinite(r) and math.isfinite(L)):
         return math.nan
     if L <= 0.0 or r == 0.0:
         return 0.0
     eps = r - 1.0
-    if abs(eps) < _NEAR:
-        # sum l r^l = L(L+1)/2 + eps sum l(l-1) + O(eps^2),  sum_{l<=L} l(l-1) = (L+1)L(L-1)/3
-        return L * (L + 1.0) / 2.0 + eps * (L + 1.0) * L * (L - 1.0) / 3.0
+    if abs(L * eps) < _SERIES:
+        s, ds = _near_one(eps, L)
+        return r * (s + r * ds)
     rl = _pow(r, L)
     return r * (1.0 - (L + 1.0) * rl + L * rl * r) / (1.0 - r) ** 2
 

@@ -56,6 +56,7 @@ GRAIN_COLUMNS = ["step", "i", "x", "y", "vx", "vy", "m"]
 N_THETA_BINS = 36
 XI_NAMES = ("span", "chem", "corr")
 XI_HEADLINE = "corr"
+BATCH_ROWS = 1 << 18  # rows per streamed record batch (bounds memory)
 NU_MATCH_TOL = 2e-3  # |nu_cell - nu_equilibrium| allowed for --equilibrium
 
 SHEAR_KEYS = (
@@ -122,7 +123,7 @@ def _open_tables(directory, run) -> dict:
 def _batches(pf, columns, path):
     """iter_batches, with read failures of a damaged file turned into a UserError."""
     try:
-        yield from iter_batches(pf, columns)
+        yield from iter_batches(pf, columns, batch_size=BATCH_ROWS)
     except UserError:
         raise
     except Exception as exc:  # corrupt pages surface only while reading

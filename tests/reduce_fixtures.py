@@ -10,7 +10,8 @@ Geometry of every sampled step (box L = 10, N = 8 grains, unit diameters and mas
 
 Every step is sampled. Fluctuation velocities dv are (+-c, +-c) (see ``DV``) so
 ``T = 2 c^2``; the series' stresses are those of the contacts (static and collisional) and of
-the grains (kinetic), so the tables are mutually consistent.
+the grains (kinetic), so the tables are mutually consistent. The colliding pair has
+``dv_0 . n = dv_1 . n = sqrt2 c`` so ``C_v = 2 c^2 / T = 1``.
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ POS = np.array(
     [[2.0, 2.0], [2.0 + S2, 2.0 - S2], [5.0, 5.0], [6.0, 5.0], [7.0, 5.0], [1, 8], [5, 8], [8, 8]]
 )
 # fluctuation velocities (same every step)
-DV = C_DV * np.array([[1, 1], [-1, 1], [1, -1], [-1, -1], [1, 1], [-1, 1], [1, -1], [-1, -1]])
+DV = C_DV * np.array([[1, -1], [1, -1], [1, -1], [-1, -1], [1, 1], [-1, 1], [1, -1], [-1, -1]])
 
 
 def f_chain(step):

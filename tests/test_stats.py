@@ -1,0 +1,99 @@
+"""Block averaging and paired estimators against analytic standard errors (granular.stats)."""
+
+import math
+
+import numpy as np
+import pytest
+from scipy.signal import lfilter
+
+from granular import stats
+
+
+def ar1(rng, a, n, sigma=1.0):
+    """Stationary AR(1) series with unit-variance marginal: x_t = a x_{t-1} + sqrt(1-a^2) eps."""
+    eps = rng.standard_normal(n) * math.sqrt(1 - a * a) * sigma
+    x0 = rng.standard_normal() * sigma
+    y, _ = lfilter([1.0], [1.0, -a], eps, zi=[a * x0])
+    return y
+
+
+def test_iid_error_is_sigma_over_sqrt_n():
+    rng = np.random.default_rng(1)
+    errs = [stats.block_average(rng.standard_normal(4000)).err for _ in range(50)]
+    assert np.mean(errs) == pytest.approx(1 / math.sqrt(4000), rel=0.08)
+
+
+def test_tau_int_of_ar1():
+    a = 0.8
+    rng = np.random.default_rng(2)
+    taus = [stats.integrated_autocorr_time(ar1(rng, a, 1 << 15)) for _ in range(20)]
+    # tau_int = 1/2 + sum_k a^k = (1 + a) / (2 (1 - a)) = 4.5; the window cut biases low slightly
+    assert np.mean(taus) == pytest.approx((1 + a) / (2 * (1 - a)), rel=0.05)
+
+
+def test_ar1_block_error_matches_analytic_over_seeds():
+    a, n, n_seeds = 0.8, 1 << 14, 200
+    analytic = 1 / math.sqrt(n) * math.sqrt((1 + a) / (1 - a))
+    rng = np.random.default_rng(3)
+    means, errs = [], []
+    for _ in range(n_seeds):
+        r = stats.block_average(ar1(rng, a, n))
+        means.append(r.mean)
+        errs.append(r.err)
+        assert not r.limited
+    means, errs = np.array(means), np.array(errs)
+    # the analytic formula itself describes the scatter of the means (checks the generator)
+    assert means.std(ddof=1) == pytest.approx(analytic, rel=0.15)
+    # block error: unbiased up to the documented ~2 tau / b (~5 % in variance) underestimate
+    ratio = errs.mean() / analytic
+    assert 0.93 < ratio < 1.02
+    # and honest coverage of the 2-sigma interval (expected ~95 %)
+    cover = np.mean(np.abs(means) < 2 * errs)
+    assert 0.90 < cover < 0.99
+
+
+def test_short_series_is_flagged_limited():
+    rng = np.random.default_rng(4)
+    r = stats.block_average(ar1(rng, 0.99, 500))
+    assert r.limited
+    assert r.n_blocks >= 2
+
+
+def test_constant_series_has_zero_error():
+    r = stats.block_average(np.full(100, 3.0))
+    assert r.mean == 3.0 and r.err == 0.0
+
+
+def test_ratio_of_means_keeps_paired_noise():
+    """num = 2 den + small noise: the ratio's error is set by the small noise, not by den's."""
+    rng = np.random.default_rng(5)
+    n, vals, errs = 5000, [], []
+    for _ in range(100):
+        den = 1.0 + 0.5 * ar1(rng, 0.9, n)
+        num = 2.0 * den + 0.01 * rng.standard_normal(n)
+        r, e = stats.ratio_of_means(num, den)
+        vals.append(r)
+        errs.append(e)
+    scatter = np.std(vals, ddof=1)
+    assert scatter < 1e-3  # paired: far below the unpaired ~0.5 * sqrt(19 / n) * 2
+    assert np.mean(errs) == pytest.approx(scatter, rel=0.2)
+
+
+def test_delta_method_equals_ratio_of_means():
+    rng = np.random.default_rng(6)
+    den = 2.0 + ar1(rng, 0.5, 3000)
+    num = 1.0 + 0.3 * den + 0.2 * rng.standard_normal(3000)
+    v1, e1 = stats.ratio_of_means(num, den)
+    v2, e2 = stats.delta_method(lambda m: m[0] / m[1], np.column_stack([num, den]))
+    assert v1 == pytest.approx(v2, rel=1e-12)
+    assert e1 == pytest.approx(e2, rel=1e-3)
+
+
+def test_blocking_curve_plateaus_at_the_analytic_error():
+    a, n = 0.9, 1 << 16
+    x = ar1(np.random.default_rng(7), a, n)
+    sizes, errs = stats.blocking_curve(x)
+    analytic = 1 / math.sqrt(n) * math.sqrt((1 + a) / (1 - a))
+    assert errs[0] < 0.4 * analytic  # naive error far too small
+    plateau = errs[(sizes >= 256) & (sizes <= 2048)]
+    assert np.all(np.abs(plateau / analytic - 1) < 0.35)
