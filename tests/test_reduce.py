@@ -1,0 +1,240 @@
+"""`granular reduce` on hand-built synthetic cells, and its errors on bad input."""
+
+import argparse
+import json
+import math
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+import reduce_fixtures as rf
+
+from granular import force_network, kinetic_theory
+from granular import reduce as red
+from granular.commands import reduce as cmd
+from granular.errors import UserError
+
+TRANSIENT = 20
+N_STEPS = 200
+
+
+def run_cmd(argv):
+    p = argparse.ArgumentParser()
+    cmd.add_arguments(p)
+    return cmd.main(p.parse_args(argv))
+
+
+@pytest.fixture(scope="module")
+def cells(tmp_path_factory):
+    base = tmp_path_factory.mktemp("cells")
+    rf.write_cell(base / "shear", n_steps=N_STEPS, transient=TRANSIENT)
+    rf.write_cell(base / "eq", mode="equilibrium", n_steps=N_STEPS, n_collisions=2)
+    return base
+
+
+@pytest.fixture(scope="module")
+def shear_obs(cells):
+    return red.reduce_cell(cells / "shear")
+
+
+def test_every_spec_key_is_present(shear_obs):
+    obs, dists = shear_obs
+    for k in red.SHEAR_KEYS:
+        assert k in obs
+        if k not in red.EXACT_KEYS:
+            assert k + "_err" in obs
+    assert obs["chi_source"] == "henderson" and obs["xi_headline"] == "corr"
+    assert {"theta_edges", "C_theta", "P_f", "C_r"} <= set(dists)
+
+
+def test_synthetic_cell_values(shear_obs):
+    obs, _ = shear_obs
+    V = rf.BOX**2
+    fc = rf.f_chain(np.arange(TRANSIENT, N_STEPS))
+    assert obs["n"] == pytest.approx(rf.N / V)
+    assert obs["steps_averaged"] == N_STEPS - TRANSIENT
+    # stresses (SPEC 4): pair at -45 deg with F = F_bc = 1, chain along x with F = fc, F_bc = 0
+    assert obs["p_bc"] == pytest.approx(0.5 / V)
+    assert obs["s_bc"] == pytest.approx(0.5 / V) and obs["s_s"] == pytest.approx(0.5 / V)
+    assert obs["p_s"] == pytest.approx((0.5 + fc.mean()) / V)
+    # paired lhs: <p_s - p_bc>/<p_bc> = 2 <fc>; <s_s - s_bc> = 0; Sigma_11 excess 2 <fc> / V
+    assert obs["lhs_p"] == pytest.approx(2 * fc.mean())
+    assert obs["lhs_s"] == pytest.approx(0.0, abs=1e-12)
+    assert obs["lhs_xx"] == pytest.approx(4 * fc.mean())
+    assert 0 < obs["lhs_p_err"] < 0.1 * obs["lhs_p"]
+    # temperature and kinetic pressure: |dv|^2 = 2 c^2 for every grain, m = 1
+    T = 2 * rf.C_DV**2
+    assert obs["T"] == pytest.approx(T)
+    assert obs["p0"] == pytest.approx(rf.N / V * T / 2) and obs["p_kin"] == pytest.approx(obs["p0"])
+    assert obs["chi"] == pytest.approx((1 - 7 * obs["nu"] / 16) / (1 - obs["nu"]) ** 2)
+    assert obs["p_pred"] == pytest.approx(obs["p0"] * 1.5 * obs["chi"] * obs["nu"])
+    assert obs["C_v"] == pytest.approx(1.0)
+    # long-lived network: degrees 1,1,1,2,1 -> z = 6/5; straight chain: Phi = Psi = 2
+    assert obs["z"] == pytest.approx(1.2)
+    assert obs["Phi"] == pytest.approx(2.0) and obs["Psi"] == pytest.approx(2.0)
+    assert obs["xi_ratio_span"] == pytest.approx(5 / 3)
+    assert obs["xi_ratio_chem"] == pytest.approx(5 / 3)
+    # fabric: phi_xy = -1/6, phi_xx - phi_yy = 2/3; chi = pair only (F_bc = 0 on the chain)
+    assert obs["a_c"] == pytest.approx(2 / 3)
+    assert obs["a_c_prime"] == pytest.approx(4 / 3)
+    assert obs["a_f"] == pytest.approx(4 / 3)
+    assert obs["a_f_prime"] == pytest.approx(-4 / 3)
+    # rhs with the span estimator: r = q = min(2 * 0.2, 1) = 0.4, L = 2/3
+    r, L = 0.4, 2 / 3
+    g = r * (1 - r**L) / (1 - r)
+    assert obs["rhs_p_span"] == pytest.approx(g)
+    assert obs["rhs_p_span_lin"] == pytest.approx(L * r)
+    # no equilibrium run: the headline (corr) estimator is undefined
+    assert math.isnan(obs["xi_ratio_corr"]) and math.isnan(obs["rhs_p"])
+    # solver statistics over the averaged steps
+    steps = np.arange(TRANSIENT, N_STEPS)
+    assert obs["iterations_max"] == 7
+    assert obs["iterations_mean"] == pytest.approx(np.mean(1 + steps % 7))
+    assert obs["unconverged_steps"] == int(np.sum(steps % 50 == 49))
+    assert obs["max_overlap"] == pytest.approx(3e-6)
+    assert obs["wall_s"] == 1.5
+    assert "differs" not in obs["warnings"]  # the tables' stresses agree
+
+
+def test_streaming_in_small_batches_gives_the_same_answer(cells, shear_obs, monkeypatch):
+    monkeypatch.setattr(red, "BATCH_ROWS", 7)
+    obs, _ = red.reduce_cell(cells / "shear")
+    for k in (
+        "z",
+        "Phi",
+        "xi_ratio_span",
+        "xi_ratio_chem",
+        "a_c",
+        "a_f",
+        "C_v",
+        "xi_corr",
+        "lhs_p",
+    ):
+        assert obs[k] == pytest.approx(shear_obs[0][k], rel=1e-12), k
+
+
+def test_equilibrium_run_and_sheared_cell_with_it(cells):
+    assert run_cmd([str(cells / "eq")]) == 0
+    eq = json.loads((cells / "eq" / "observables.json").read_text())
+    for k in red.EQUILIBRIUM_KEYS:
+        assert k in eq and (k in red.EXACT_KEYS or k + "_err" in eq)
+    V, dt, T = rf.BOX**2, 1e-3, 2 * rf.C_DV**2
+    omega = 2 * 2 / (dt * rf.N)  # 2 collisions per step, 2 grains each, per grain
+    assert eq["omega"] == pytest.approx(omega)
+    n = rf.N / V
+    assert eq["chi"] == pytest.approx(omega / (math.sqrt(2 * math.pi * T) * n))
+    p0 = n * T / 2
+    assert eq["chi_virial"] == pytest.approx(((eq["p_s"] + eq["p_kin"]) / p0 - 1) / (2 * eq["nu"]))
+    assert eq["xi_el_corr"] > 0
+    out = cells / "shear_with_eq.json"
+    assert (
+        run_cmd([str(cells / "shear"), "--equilibrium", str(cells / "eq"), "--out", str(out)]) == 0
+    )
+    obs = json.loads(out.read_text())
+    assert (cells / "shear_with_eq.distributions.json").exists()
+    assert obs["chi_source"] == "equilibrium" and obs["chi"] == pytest.approx(eq["chi"])
+    assert obs["xi_ratio_corr"] == pytest.approx(obs["xi_corr"] / eq["xi_el_corr"])
+    assert obs["xi_ratio_corr_err"] > 0
+    # headline rhs: closed forms at L = xi_ratio_corr - 1 with r = q = 0.4
+    L = obs["xi_ratio_corr"] - 1
+    assert obs["rhs_p"] == pytest.approx(force_network.rhs_p(2.0, 1.2, L), rel=1e-9)
+    r = 0.4
+    assert obs["rhs_p"] == pytest.approx(r * (1 - r**L) / (1 - r), rel=1e-9)
+    assert obs["p_pred"] == pytest.approx(
+        kinetic_theory.p_pred(0.5, obs["nu"], eq["chi"], obs["p0"]), rel=1e-12
+    )
+
+
+def test_cli_writes_json_with_null_for_nan(cells):
+    from granular import cli
+
+    assert cli.main(["reduce", str(cells / "shear")]) == 0
+    text = (cells / "shear" / "observables.json").read_text()
+
+    def no_constants(name):
+        raise AssertionError(f"non-JSON constant {name}")
+
+    obs = json.loads(text, parse_constant=no_constants)
+    assert obs["xi_ratio_corr"] is None and obs["z"] == pytest.approx(1.2)
+    assert not list((cells / "shear").glob(".*tmp"))  # atomic write leaves no temporary
+
+
+@pytest.fixture
+def cell(tmp_path):
+    rf.write_cell(tmp_path / "c", n_steps=60)
+    return tmp_path / "c"
+
+
+def expect_user_error(directory, match, **kw):
+    with pytest.raises(UserError, match=match) as info:
+        red.reduce_cell(directory, **kw)
+    assert "\n" not in str(info.value)
+
+
+def test_missing_run_json(cell):
+    (cell / "run.json").unlink()
+    expect_user_error(cell, "run.json")
+
+
+def test_missing_table(cell):
+    (cell / "grains.parquet").unlink()
+    expect_user_error(cell, "does not exist")
+
+
+def test_truncated_table(cell):
+    p = cell / "contacts.parquet"
+    data = p.read_bytes()
+    p.write_bytes(data[: len(data) // 2])
+    expect_user_error(cell, "not a readable Parquet")
+
+
+def test_corrupt_pages_are_a_user_error(cell):
+    p = cell / "series.parquet"
+    data = bytearray(p.read_bytes())
+    for k in range(8, len(data) // 2):  # keep the footer, damage the column chunks
+        data[k] = 0xFF
+    p.write_bytes(bytes(data))
+    expect_user_error(cell, "series.parquet")
+
+
+def test_foreign_table(cell):
+    pq.write_table(pa.table({"step": [0, 1], "x": [1.0, 2.0]}), cell / "grains.parquet")
+    expect_user_error(cell, "not written by granular")
+
+
+def test_table_of_another_run(cell, tmp_path):
+    other = tmp_path / "other"
+    rf.write_cell(other, n_steps=60)
+    run = json.loads((cell / "run.json").read_text())
+    run["box"] = 12.0
+    (cell / "run.json").write_text(json.dumps(run))
+    expect_user_error(cell, "another run")
+
+
+def test_wrong_mode(cell):
+    run = json.loads((cell / "run.json").read_text())
+    run["mode"] = "cooling"
+    (cell / "run.json").write_text(json.dumps(run))
+    expect_user_error(cell, "cooling")
+
+
+def test_elastic_shear_is_refused(tmp_path):
+    rf.write_cell(tmp_path / "el", n_steps=40, e=1.0)
+    expect_user_error(tmp_path / "el", "no steady state")
+
+
+def test_equilibrium_mismatch(cell, tmp_path):
+    eqdir = tmp_path / "eq"
+    eqdir.mkdir()
+    (eqdir / "observables.json").write_text(json.dumps({"mode": "equilibrium", "nu": 0.5}))
+    expect_user_error(cell, "nu", equilibrium=eqdir)
+    expect_user_error(cell, "reduce", equilibrium=tmp_path / "nowhere")
+
+
+def test_cli_error_is_one_line(tmp_path, capsys):
+    from granular import cli
+
+    assert cli.main(["reduce", str(tmp_path / "missing")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("granular reduce: error:") and "\n" not in err
