@@ -62,10 +62,10 @@ figures:
   small_e: [0.25, 0.1, 0.0]
   polar_cell: {e: 0.0, nu: 0.79}
   # the force-network size estimator of the headline collapse and of the filled points,
-  # chosen before looking at the data: `chem` (contact-to-contact chemical distance) is
-  # 1 for pairs like the paper's xi/xi_el and, unlike `span`, is not set by the box when
-  # clusters percolate; `collapse_estimators` shows all three
-  xi_estimator: chem
+  # chosen before looking at the data, the same as the reduction's `xi_headline`: `corr`,
+  # the grain-force correlation length over the elastic run's, the paper's definition;
+  # `collapse_estimators` shows all three (span, chem, corr)
+  xi_estimator: corr
   xi_threshold: 1.25
 
 resources:             # cluster requests only (profiles/slurm); no effect on results

@@ -42,5 +42,5 @@ figures:
   large_e: [0.92, 0.75, 0.5]
   small_e: [0.25, 0.1, 0.0]
   polar_cell: {e: 0.0, nu: 0.79}
-  xi_estimator: chem
+  xi_estimator: corr
   xi_threshold: 1.25

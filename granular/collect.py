@@ -12,7 +12,10 @@ Three tables:
     as reduced, and the rhs recomputed here for every force-network size estimator
     (``span``, ``chem``, ``corr``) and both real-L forms (closed-form geometric sums,
     ``rhs_<x>_<est>``, and linear interpolation between integer partial sums,
-    ``rhs_<x>_<est>_interp``), with errors propagated from the inputs' standard errors.
+    ``rhs_<x>_<est>_interp``). Where the reduction wrote these (``rhs_<x>_<est>`` and
+    ``rhs_<x>_<est>_lin``, errors by the delta method with the inputs' covariances) they are
+    copied; otherwise they are computed here, with errors propagated from the inputs'
+    standard errors as if independent. Both agree to round-off on the values.
 ``equilibrium.csv``
     one row per elastic equilibrium run (nu, omega, chi, chi_virial, xi_el_corr, ...).
 
@@ -271,7 +274,7 @@ def equilibrium_table(paths) -> pd.DataFrame:
     return _frame(rows, EQUILIBRIUM_COLUMNS, ["nu"])
 
 
-def collapse_table(obs: pd.DataFrame, estimator: str = "chem") -> pd.DataFrame:
+def collapse_table(obs: pd.DataFrame, estimator: str = "corr") -> pd.DataFrame:
     """The lhs/rhs table of the force network model, one row per cell of ``obs``.
 
     ``estimator`` is the headline xi estimator, stored in column ``xi_estimator`` so the
@@ -288,9 +291,14 @@ def collapse_table(obs: pd.DataFrame, estimator: str = "chem") -> pd.DataFrame:
         for est in ESTIMATORS:
             rec[f"xi_ratio_{est}"] = _f(row.get(f"xi_ratio_{est}"))
             rec[f"xi_ratio_{est}_err"] = _f(row.get(f"xi_ratio_{est}_err"))
-            for form, suffix in (("closed", ""), ("interp", "_interp")):
+            for form, suffix, reduced in (("closed", "", ""), ("interp", "_interp", "_lin")):
                 vals, errs = network_rhs_with_errors(row, est, form)
                 for part, v, dv in zip(("p", "s", "xx"), vals, errs, strict=True):
+                    # the reduction's value (its errors keep the inputs' covariances) when it
+                    # wrote one; this module's recomputation otherwise
+                    rv = _f(row.get(f"rhs_{part}_{est}{reduced}"))
+                    if math.isfinite(rv):
+                        v, dv = rv, _f(row.get(f"rhs_{part}_{est}{reduced}_err"))
                     rec[f"rhs_{part}_{est}{suffix}"] = v
                     rec[f"rhs_{part}_{est}{suffix}_err"] = dv
         rec["path"] = row.get("path", "")

@@ -21,6 +21,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+import matplotlib.ticker  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
@@ -125,14 +126,15 @@ def _errorbar(ax, x, y, yerr, filled, colour, marker, label):
                 mfc=colour if fill else "white",
                 ms=5,
             )
-    ax.plot([], [], ls="-", marker=marker, color=colour, mfc="white", label=label)
+    mfc = colour if filled[ok].any() else "white"
+    ax.plot([], [], ls="-", marker=marker, color=colour, mfc=mfc, label=label)
     return True
 
 
 # ---------------------------------------------------------------- stress (figs 1-2) --------
 
 
-def fig_stress(obs, e_values, eq=None, xi_estimator="chem", xi_threshold=1.25, title=None):
+def fig_stress(obs, e_values, eq=None, xi_estimator="corr", xi_threshold=1.25, title=None):
     """Normalised pressure p/p0 and shear stress s/(gamma_dot eta0) against nu.
 
     Static (circles) and collisional (squares) stresses for each e in ``e_values``, with the
@@ -187,7 +189,12 @@ def fig_stress(obs, e_values, eq=None, xi_estimator="chem", xi_threshold=1.25, t
         plt.Line2D([], [], color="k", ls="--", label="kinetic theory (seed form)"),
         plt.Line2D([], [], color="k", ls=":", label="kinetic theory (2D Garzo-Dufty)"),
     ]
-    h += [plt.Line2D([], [], color=colours[e], lw=3, label=f"e = {e:g}") for e in e_values]
+    have = set(col(df, "e")[np.isfinite(col(df, "e"))]) if len(df) else set()
+    h += [
+        plt.Line2D([], [], color=colours[e], lw=3, label=f"e = {e:g}")
+        for e in e_values
+        if any(np.isclose(float(e), x) for x in have)
+    ]
     axes[0].plot([], [])
     axes[0].legend(handles=[h[0], h[1], h[2], h[3]] + h[5:], fontsize=7, loc="upper left")
     axes[1].legend(handles=[h[0], h[1], h[2], h[3], h[4]], fontsize=7, loc="upper left")
@@ -237,10 +244,12 @@ def fig_stress(obs, e_values, eq=None, xi_estimator="chem", xi_threshold=1.25, t
 def cell_angular(cell, nbins: int = 36) -> dict:
     """Angular data of one cell directory for the polar figure.
 
-    Uses observables.json keys ``hist_theta``, ``hist_C``, ``hist_Fbc`` if the reduction
-    wrote them; otherwise histograms ``contacts.parquet`` here: theta clockwise from the flow
-    axis, both ends of every contact (n and -n), C(theta) normalised to integrate to 1 over
-    [0, 2 pi), F_bc(theta)/<F_bc> the mean collisional force per bin over the mean.
+    Uses the reduction's histograms if present (``observables.distributions.json`` keys
+    ``theta_edges``, ``C_theta``, ``Fbc_theta_over_mean``, or observables.json keys
+    ``hist_theta``, ``hist_C``, ``hist_Fbc``); otherwise histograms ``contacts.parquet``
+    here: theta clockwise from the flow axis, both ends of every contact (n and -n),
+    C(theta) normalised to integrate to 1 over [0, 2 pi), F_bc(theta)/<F_bc> the mean
+    collisional force per bin over the mean.
     Returns a dict with ``theta`` [rad, bin centres], ``C``, ``Fbc`` (arrays, shape
     (nbins,)), the fit coefficients ``a_c, a_c_prime, a_f, a_f_prime`` (from the reduction
     when present, else from the fabric tensors of the same contacts), ``e``, ``nu``, ``dt``,
@@ -254,6 +263,22 @@ def cell_angular(cell, nbins: int = 36) -> dict:
         except json.JSONDecodeError:
             obs = {}
     out = {k: obs.get(k) for k in ("e", "nu", "dt", "a_c", "a_c_prime", "a_f", "a_f_prime")}
+    dist_path = cell / "observables.distributions.json"
+    if dist_path.is_file():
+        try:
+            dist = json.loads(dist_path.read_text())
+        except json.JSONDecodeError:
+            dist = {}
+        if all(dist.get(k) is not None for k in ("theta_edges", "C_theta", "Fbc_theta_over_mean")):
+            edges = np.asarray(dist["theta_edges"], float)
+            out.update(
+                theta=0.5 * (edges[1:] + edges[:-1]),
+                C=np.asarray(dist["C_theta"], float),
+                Fbc=np.asarray(dist["Fbc_theta_over_mean"], float),
+                source="reduced histograms",
+                n_contacts=obs.get("n_contacts", "all sampled"),
+            )
+            return out
     if all(k in obs and obs[k] is not None for k in ("hist_theta", "hist_C", "hist_Fbc")):
         out.update(
             theta=np.asarray(obs["hist_theta"], float),
@@ -460,6 +485,7 @@ def fig_network(obs):
                 lw=0.7,
             )
     ins.set_xscale("log")
+    ins.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
     ins.set_xlabel(r"$dt$  [$1/\dot\gamma$]", fontsize=7, labelpad=1)
     ins.set_ylabel(r"$z$", fontsize=7, labelpad=1)
     ins.tick_params(labelsize=6)
@@ -523,7 +549,7 @@ def _finish_loglog(ax, shown, hidden, xlabel, ylabel):
         )  # fmt: skip
 
 
-def fig_collapse(col_df, xi_estimator="chem"):
+def fig_collapse(col_df, xi_estimator="corr"):
     """Three-panel test of the force network model: lhs against rhs (log-log) for the
     pressure, shear and normal-stress relations, every cell, error bars, y = x."""
     fig, axes = plt.subplots(1, 3, figsize=(14, 4.8), constrained_layout=True)
@@ -601,7 +627,7 @@ def fig_speed_vs_error(sve):
             c = f"C{k % 10}"
             for vary, marker in (("dt", "o"), ("tol", "^")):
                 other = tol if vary == "dt" else dt
-                m = ok & np.isclose(other, np.nanmin(other)) if ok.any() else ok
+                m = ok & np.isclose(other, np.nanmin(other), rtol=1e-6, atol=0) if ok.any() else ok
                 if m.sum():
                     order = np.argsort(w[m])
                     ax.errorbar(
@@ -639,7 +665,7 @@ def make_figure(
     cell=None,
     speed_vs_error=None,
     e_values=None,
-    xi_estimator: str = "chem",
+    xi_estimator: str = "corr",
     xi_threshold: float = 1.25,
 ) -> list[Path]:
     """Draw figure ``name`` (one of :data:`NAMES`) from the given table paths and write

@@ -1,9 +1,11 @@
-"""Collect reduced cells into the study's CSV tables (observables, collapse, equilibrium).
+"""Collect reduced cells into the study's CSV tables (observables, collapse, equilibrium,
+speed against error).
 
 Reads every sheared cell's observables.json (files, directories searched recursively, or
 globs) and writes one row per cell with the keys of SPEC 8 as columns, the force network
-model's lhs/rhs table (rhs recomputed for each xi estimator and both real-L forms), and,
-with --equilibrium, one row per elastic equilibrium run.
+model's lhs/rhs table (rhs for each xi estimator and both real-L forms), and, with
+--equilibrium, one row per elastic equilibrium run. With --sweep RUN... --out-speed-vs-error
+CSV it tabulates a speed-vs-error sweep instead or as well (see granular.speed_vs_error).
 """
 
 from __future__ import annotations
@@ -16,13 +18,14 @@ from granular.collect import (
     write_csv,
 )
 from granular.errors import UserError
+from granular.speed_vs_error import speed_vs_error_table
 
 
 def add_arguments(parser) -> None:
     parser.add_argument(
         "--cells",
         nargs="+",
-        required=True,
+        default=[],
         metavar="PATH",
         help="sheared cells: observables.json files, directories (searched recursively) or globs",
     )
@@ -36,15 +39,35 @@ def add_arguments(parser) -> None:
     parser.add_argument(
         "--xi-estimator",
         choices=ESTIMATORS,
-        default="chem",
-        help="headline force-network size estimator, recorded in collapse.csv (default chem)",
+        default="corr",
+        help="headline force-network size estimator, recorded in collapse.csv (default corr)",
     )
-    parser.add_argument("--out-observables", required=True, metavar="CSV")
-    parser.add_argument("--out-collapse", metavar="CSV")
-    parser.add_argument("--out-equilibrium", metavar="CSV")
+    parser.add_argument("--out-observables", metavar="CSV", help="one row per sheared cell")
+    parser.add_argument("--out-collapse", metavar="CSV", help="lhs/rhs of the network model")
+    parser.add_argument("--out-equilibrium", metavar="CSV", help="one row per elastic run")
+    parser.add_argument(
+        "--sweep",
+        nargs="+",
+        default=[],
+        metavar="RUN",
+        help="speed-vs-error run directories (run.json + observables.json each)",
+    )
+    parser.add_argument("--out-speed-vs-error", metavar="CSV", help="the speed-vs-error table")
 
 
 def main(args) -> int:
+    if not (args.cells or args.sweep):
+        raise UserError("nothing to collect: give --cells and/or --sweep")
+    if args.sweep:
+        if not args.out_speed_vs_error:
+            raise UserError("--sweep needs --out-speed-vs-error CSV")
+        sve = speed_vs_error_table(args.sweep)
+        write_csv(sve, args.out_speed_vs_error)
+        print(f"{args.out_speed_vs_error}: {len(sve)} runs")
+    if not args.cells:
+        return 0
+    if not args.out_observables:
+        raise UserError("--cells needs --out-observables CSV")
     obs = observables_table(args.cells)
     if obs.empty:
         raise UserError(f"no observables.json found under {' '.join(args.cells)}")

@@ -24,7 +24,7 @@ def add_arguments(parser) -> None:
         metavar="E",
         help="restitution values of a stress figure (default: 0.92 0.75 0.5 or 0.25 0.1 0)",
     )
-    parser.add_argument("--xi-estimator", choices=ESTIMATORS, default="chem")
+    parser.add_argument("--xi-estimator", choices=ESTIMATORS, default="corr")
     parser.add_argument(
         "--xi-threshold",
         type=float,

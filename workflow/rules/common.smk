@@ -180,7 +180,7 @@ def source_hash(command):
 VERSION = granular.__version__
 SRC = {
     cmd: source_hash(cmd)
-    for cmd in ("simulate", "reduce", "collect", "plot", "speed_vs_error")
+    for cmd in ("simulate", "reduce", "collect", "plot")
 }
 
 

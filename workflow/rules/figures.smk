@@ -66,6 +66,7 @@ rule figure_polar:
     """C(theta) and F_bc(theta) of one dense cell with the first-order fits."""
     input:
         obs=f"{cell_dir(*POLAR)}/observables.json",
+        dist=f"{cell_dir(*POLAR)}/observables.distributions.json",
         contacts=f"{cell_dir(*POLAR)}/contacts.parquet",
     output:
         png=report(

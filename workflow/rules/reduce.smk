@@ -40,7 +40,8 @@ rule reduce:
         grains="results/cells/e={e}/nu={nu}/dt={dt}/grains.parquet",
         eq="results/equilibrium/nu={nu}/observables.json",
     output:
-        "results/cells/e={e}/nu={nu}/dt={dt}/observables.json",
+        obs="results/cells/e={e}/nu={nu}/dt={dt}/observables.json",
+        dist="results/cells/e={e}/nu={nu}/dt={dt}/observables.distributions.json",
     log:
         "results/logs/reduce/e={e}/nu={nu}/dt={dt}.log",
     conda:
@@ -56,4 +57,4 @@ rule reduce:
         src=SRC["reduce"],
     shell:
         "NUMBA_NUM_THREADS={threads} granular reduce {params.dir}"
-        " --equilibrium {params.eq} --out {output} > {log} 2>&1"
+        " --equilibrium {params.eq} --out {output.obs} > {log} 2>&1"

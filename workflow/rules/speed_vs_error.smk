@@ -95,9 +95,9 @@ rule speed_vs_error_table:
     params:
         dirs=" ".join(sweep_dir(*p) for p in SWEEP_POINTS),
         version=VERSION,
-        src=SRC["speed_vs_error"],
+        src=SRC["collect"],
     shell:
-        "granular speed-vs-error {params.dirs} --out {output} > {log} 2>&1"
+        "granular collect --sweep {params.dirs} --out-speed-vs-error {output} > {log} 2>&1"
 
 
 rule figure_speed_vs_error:

@@ -169,7 +169,7 @@ properties:
       xi_estimator:
         description: the force-network size estimator of the headline figures (chosen in advance)
         enum: [span, chem, corr]
-        default: chem
+        default: corr
       xi_threshold:
         description: xi/xi_el above which points are filled (the paper's 1.25)
         type: number

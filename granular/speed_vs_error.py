@@ -1,0 +1,111 @@
+"""Speed against error (SPEC 7, issue 5): the table behind the speed-vs-error figure.
+
+Each run of the sweep is one cell (e, nu) at one time step dt and solver tolerance tol, in
+its own directory holding ``run.json`` (wall time, steps) and ``observables.json`` (the
+reduction). For each cell the reference is its finest run: smallest dt, then smallest tol
+(the sweep design puts a run at both). For the quantities of :data:`QUANTITIES` the table
+gives the relative error against the reference,
+
+    err_q = |q - q_ref| / |q_ref|,   err_q_err = sqrt(q_err^2 + q_ref_err^2) / |q_ref|,
+
+where err_q_err is the statistical noise of the difference (an error below it is not
+resolved by the run lengths), and the cost as wall time per unit strain, wall_s / (steps dt
+gamma_dot) [s], the stepping's wall time from run.json over the total strain run.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+from pathlib import Path
+
+import pandas as pd
+
+from granular.errors import UserError
+
+QUANTITIES = ("p_s", "s_s", "z")
+COLUMNS = [
+    "e", "nu", "dt", "tol", "n_grains", "steps", "strain_total", "wall_s", "wall_per_strain",
+    "threads", "iterations_mean", "unconverged_steps", "is_reference",
+]  # fmt: skip
+for _q in QUANTITIES:
+    COLUMNS += [_q, f"{_q}_err", f"{_q}_ref", f"err_{_q}", f"err_{_q}_err"]
+COLUMNS.append("path")
+
+_PATH_KEYS = re.compile(r"(e|nu|dt|tol)=([-+0-9.eE]+)")
+
+
+def _f(v) -> float:
+    try:
+        return math.nan if v is None else float(v)
+    except (TypeError, ValueError):
+        return math.nan
+
+
+def _load(path: Path, name: str) -> dict:
+    f = path / name
+    if not f.is_file():
+        raise UserError(f"sweep run {str(path)!r} has no {name}")
+    try:
+        return json.loads(f.read_text())
+    except json.JSONDecodeError as exc:
+        raise UserError(f"{str(f)!r} is not valid JSON ({exc.msg})") from None
+
+
+def read_run(path) -> dict:
+    """One sweep run as a row: parameters, cost and the quantities with their errors."""
+    path = Path(path)
+    run = _load(path, "run.json")
+    obs = _load(path, "observables.json")
+    params = run.get("params", {})
+    from_path = {k: float(v) for k, v in _PATH_KEYS.findall(str(path))}
+    row = {}
+    for k in ("e", "nu", "dt", "tol"):
+        row[k] = _f(params.get(k, from_path.get(k)))
+        if not math.isfinite(row[k]):
+            row[k] = from_path.get(k, math.nan)
+    steps = _f(run.get("steps"))
+    shear = _f(params.get("shear_rate", 1.0))
+    row["n_grains"] = _f(run.get("n_grains", params.get("n_grains")))
+    row["steps"] = steps
+    row["strain_total"] = steps * row["dt"] * shear
+    row["wall_s"] = _f(run.get("wall_s"))
+    row["wall_per_strain"] = (
+        row["wall_s"] / row["strain_total"] if row["strain_total"] else math.nan
+    )
+    row["threads"] = _f(run.get("threads", params.get("threads")))
+    solver = run.get("solver", {})
+    row["iterations_mean"] = _f(solver.get("iterations_mean"))
+    row["unconverged_steps"] = _f(solver.get("unconverged_steps"))
+    for q in QUANTITIES:
+        row[q] = _f(obs.get(q))
+        row[f"{q}_err"] = _f(obs.get(f"{q}_err"))
+    row["path"] = str(path)
+    return row
+
+
+def speed_vs_error_table(dirs) -> pd.DataFrame:
+    """The speed-vs-error table of the given sweep run directories (one row per run)."""
+    rows = [read_run(d) for d in dirs]
+    if not rows:
+        raise UserError("no sweep runs given")
+    df = pd.DataFrame(rows)
+    df["is_reference"] = False
+    for q in QUANTITIES:
+        for c in (f"{q}_ref", f"err_{q}", f"err_{q}_err"):
+            df[c] = math.nan
+    for _, idx in df.groupby(["e", "nu"]).groups.items():
+        sub = df.loc[idx].sort_values(["dt", "tol"])
+        ref = sub.index[0]
+        df.loc[ref, "is_reference"] = True
+        for q in QUANTITIES:
+            qref, qref_err = df.loc[ref, q], df.loc[ref, f"{q}_err"]
+            df.loc[idx, f"{q}_ref"] = qref
+            denom = abs(qref) if qref else math.nan
+            df.loc[idx, f"err_{q}"] = (df.loc[idx, q] - qref).abs() / denom
+            noise = (df.loc[idx, f"{q}_err"] ** 2 + qref_err**2) ** 0.5 / denom
+            df.loc[idx, f"err_{q}_err"] = noise
+            df.loc[ref, f"err_{q}_err"] = math.nan
+    df = df.sort_values(["e", "nu", "dt", "tol"]).reset_index(drop=True)
+    return df[COLUMNS]
