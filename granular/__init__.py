@@ -4,11 +4,33 @@ Reproduces Lois, Lemaitre & Carlson, "Long range correlations in granular shear 
 Phys. Rev. E 76, 021303 (2007). The reference for definitions is ``SPEC.md`` (shared).
 """
 
+import hashlib
+import os
 from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
+
+
+def _source_hash() -> str:
+    """Hash of the package's Python sources (what the compiled kernels are built from)."""
+    h = hashlib.sha256()
+    for f in sorted(Path(__file__).parent.rglob("*.py")):
+        h.update(f.name.encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()[:16]
+
+
+SOURCE_HASH = _source_hash()
+
+# numba's on-disk cache is keyed on each function's own file only: a kernel that inlines a
+# function from an edited module would be loaded stale (wrong results or a crash). Keying the
+# cache directory on the hash of all sources makes every edit a clean rebuild.
+if "NUMBA_CACHE_DIR" not in os.environ:
+    _base = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache"))
+    os.environ["NUMBA_CACHE_DIR"] = str(_base / "granular" / "numba" / SOURCE_HASH)
 
 try:
     __version__ = version("granular")
 except PackageNotFoundError:  # running from a source tree that was not installed
     __version__ = "0.0.0+unknown"
 
-__all__ = ["__version__"]
+__all__ = ["__version__", "SOURCE_HASH"]

@@ -34,7 +34,15 @@ def pair_separation(xi, yi, xj, yj, L, delta):
         dy += L
         k = 1
     dx = xj + k * delta - xi
-    dx -= L * np.floor(dx / L + 0.5)
+    # |dx| < 2L for grains inside the box and 0 <= delta < L: branches beat a division
+    if dx > 0.5 * L:
+        dx -= L
+        if dx > 0.5 * L:
+            dx -= L
+    elif dx < -0.5 * L:
+        dx += L
+        if dx < -0.5 * L:
+            dx += L
     return dx, dy, k
 
 

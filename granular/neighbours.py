@@ -91,7 +91,11 @@ def build_pairs(x, y, L, delta, rc):
             if hi - lo + 1 > nc:
                 hi = lo + nc - 1
             for cxx in range(lo, hi + 1):
-                cxm = cxx % nc
+                cxm = cxx
+                if cxm < 0:
+                    cxm += nc
+                elif cxm >= nc:
+                    cxm -= nc
                 c = ny * nc + cxm
                 for q in range(start[c], start[c + 1]):
                     j = members[q]

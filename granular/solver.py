@@ -40,7 +40,7 @@ OVERLAP_RELAX = 0.1
 @njit(cache=True)
 def find_candidates(
     x, y, vx, vy, rad, inv_m, pi, pj, pairP, L, delta, shear_rate, dt, e, eps_c, skin_c,
-    c_pair, c_i, c_j, c_nx, c_ny, c_dist, c_gap, c_un, c_img, c_mu, c_b, c_P, c_Pprev,
+    vmax_rel, c_pair, c_i, c_j, c_nx, c_ny, c_dist, c_gap, c_un, c_img, c_mu, c_b, c_P, c_Pprev,
     warm_start, near, near_un,
 ):  # fmt: skip
     """Fill the candidate arrays from the Verlet pairs; returns ``(nc, nn)``.
@@ -49,17 +49,24 @@ def find_candidates(
     (or it is closed, or all but closed). Open pairs with ``g < skin_c`` go to the ``near``
     list (Verlet indices, ``nn`` of them): they take no part in the solve unless the solved
     velocities would shut them (:func:`add_violated`), which keeps clusters small.
+    ``vmax_rel`` bounds any pair's relative speed (pairs out of reach are skipped early).
     ``pairP`` (P,) holds the previous step's impulse of each Verlet pair: the warm start and
     the ``persistent`` flag.
     """
     gdL = shear_rate * L
     nc = 0
     nn = 0
+    # no pair farther than this can be a candidate or near: skip its sqrt and divisions
+    reach = max(skin_c, eps_c + dt * vmax_rel)
     for k in range(pi.shape[0]):
         i = pi[k]
         j = pj[k]
         dx, dy, img = pair_separation(x[i], y[i], x[j], y[j], L, delta)
-        dist = np.sqrt(dx * dx + dy * dy)
+        r2 = dx * dx + dy * dy
+        lim = rad[i] + rad[j] + reach
+        if r2 >= lim * lim:
+            continue
+        dist = np.sqrt(r2)
         g = dist - rad[i] - rad[j]
         nx = dx / dist
         ny = dy / dist
