@@ -86,6 +86,10 @@ def build_pairs(x, y, L, delta, rc):
                 ny += nc
                 shift = -delta
             xt = xi - shift
+            if xt < 0.0:  # into [0, L) so that lo >= -1 and hi <= nc
+                xt += L
+            elif xt >= L:
+                xt -= L
             lo = int(np.floor((xt - rc) / cw))
             hi = int(np.floor((xt + rc) / cw))
             if hi - lo + 1 > nc:
