@@ -7,17 +7,25 @@
   of magnitudes: the vector sum is the grain's momentum change per step and vanishes for a
   grain squeezed in a chain, which is exactly where forces are large). Grains without a
   contact have ``f_i = 0`` and are included.
-* ``C(r) = <df_i df_j>_{|r_ij| in bin} / <df^2>``, ``df = f - <f>`` with ``<f>`` the mean over
-  all grains and sampled steps, unordered pairs of distinct grains at the Lees-Edwards minimum
-  image distance ``r < L/2``.
-* ``xi = integral of max(C, 0) dr`` over a window. Headline window ``[0, L/2]``: it includes
-  the contact peak (r ~ 0.8 .. 1.2), so that for purely binary contacts ``xi`` is the area of
-  that peak and ``xi / xi_el = 1`` means networks of two grains, as the paper states; longer
-  networks add positive correlation at larger r. The alternative ``tail`` window
-  ``[1.5, L/2]`` (SPEC's literal "beyond the contact peak": 1.5 is past the first minimum of
-  g(r), ~1.4 for this polydispersity) is reported too; for a binary gas it is pure noise, so
-  its ratio is ill-defined in the dilute limit. ``max(C, 0)`` of noise is positive on
-  average, so both carry a small positive bias ~ ``sum_bins std(C) dr / sqrt(2 pi)``.
+* ``C(r) = <df_i df_j>_{pairs in bin} / <df^2>``, ``df = f - <f>`` with ``<f>`` the mean over
+  all grains and sampled steps, unordered pairs of distinct grains, Lees-Edwards minimum image.
+  Pairs are binned by the *reduced* distance ``rho = |r_ij| / sigma_ij``, with
+  ``sigma_ij = (d_i + d_j) / 2`` the contact distance, so every contact falls at rho = 1
+  whatever the two sizes (for the mean diameter 1, rho ~ r). Why: binned by r, the contacts of
+  a polydisperse packing spread over r = 0.8 .. 1.2 where few pairs exist at all, the
+  per-bin average then divides by tiny pair counts, and xi is dominated by rare small-small
+  collisions (on a test equilibrium run xi_el tripled when the bin width went from 0.05 to
+  0.2). With rho the contact shell is well populated and, for binary collisions, the peak
+  area is ``~ 1 / (2 pi n g(1))``, independent of the bin width and of the collision rate.
+* ``xi = integral of max(C, 0) drho`` over a window. Headline window ``[0, rho_max]``
+  (``rho_max = (L/2) / d_max``, so every bin is complete under the minimum image): it
+  includes the contact peak, so that for purely binary contacts ``xi`` is the area of that
+  peak and ``xi / xi_el = 1`` means networks of two grains, as the paper states; longer
+  networks add positive correlation at larger rho. The alternative ``tail`` window
+  ``[1.5, rho_max]`` (SPEC's literal "beyond the contact peak": 1.5 is past the first minimum
+  of g) is reported too; for a binary gas it is pure noise, so its ratio is ill-defined in
+  the dilute limit. ``max(C, 0)`` of noise is positive on average, so both carry a small
+  positive bias ~ ``sum_bins std(C) drho / sqrt(2 pi)``.
 
 All in units of the mean diameter (lengths) and m gamma_dot^2 d (forces).
 """
@@ -59,21 +67,22 @@ def force_density(edges, counts, overflow=0) -> np.ndarray:
     return counts / (total * np.diff(edges)) if total > 0 else np.full(counts.size, math.nan)
 
 
-def r_bins(box: float, dr: float = 0.05) -> np.ndarray:
-    """Radial bin edges from 0 to L/2 (the largest distance the minimum image resolves)."""
-    n = max(1, int(math.floor(0.5 * box / dr)))
+def r_bins(box: float, dr: float = 0.1, d_max: float = 1.0) -> np.ndarray:
+    """Bin edges of the reduced distance rho from 0 to ``(L/2) / d_max``: a pair with
+    ``rho`` below that is at ``r < L/2``, where the minimum image is complete."""
+    n = max(1, int(math.floor(0.5 * box / d_max / dr)))
     return np.arange(n + 1) * dr
 
 
 @nb.njit(cache=True, parallel=True)
-def _pair_sums(X, Y, F, deltas, box, dr, nbins, out):
+def _pair_sums(X, Y, F, D, deltas, box, dr, nbins, out):
     n_steps, n = X.shape
-    rmax = dr * nbins
-    rmax2 = rmax * rmax
+    half2 = 0.25 * box * box
     for t in nb.prange(n_steps):
         x = X[t]
         y = Y[t]
         f = F[t]
+        d = D[t]
         dlt = deltas[t]
         for a in range(n):
             for b in range(a + 1, n):
@@ -83,18 +92,19 @@ def _pair_sums(X, Y, F, deltas, box, dr, nbins, out):
                 dx = x[b] - x[a] - k * dlt  # Lees-Edwards: the image across y shifts by k delta
                 dx -= box * math.floor(dx / box + 0.5)
                 r2 = dx * dx + dy * dy
-                if r2 < rmax2:
-                    q = int(math.sqrt(r2) / dr)
+                if r2 < half2:
+                    q = int(math.sqrt(r2) / (0.5 * (d[a] + d[b])) / dr)
                     if q < nbins:
                         out[t, q] += f[a] * f[b]
                         out[t, nbins + q] += f[a] + f[b]
                         out[t, 2 * nbins + q] += 1.0
 
 
-def pair_step_sums(X, Y, F, deltas, box, edges) -> np.ndarray:
+def pair_step_sums(X, Y, F, deltas, box, edges, D=None) -> np.ndarray:
     """Per-step radial pair sums of grain forces, shape ``(n_steps, 3 * n_bins + 3)``.
 
-    ``X, Y, F``: positions and grain forces ``(n_steps, N)``; ``deltas``: Lees-Edwards offsets
+    ``X, Y, F``: positions and grain forces ``(n_steps, N)``; ``D`` diameters ``(n_steps, N)``
+    (default 1: then rho = r); pairs binned by ``rho = r / sigma_ij``; ``deltas``: offsets
     ``(n_steps,)`` (``gamma_dot L t mod L``, 0 for unsheared runs); ``edges`` uniform from 0.
     Columns: ``sum f_a f_b`` per bin, ``sum (f_a + f_b)`` per bin, pair count per bin, then
     ``sum f``, ``sum f^2``, grain count of the step. All linear in the data, so any function
@@ -104,10 +114,12 @@ def pair_step_sums(X, Y, F, deltas, box, edges) -> np.ndarray:
     nbins = edges.size - 1
     dr = float(edges[1] - edges[0])
     out = np.zeros((X.shape[0], 3 * nbins + 3))
+    D = np.ones_like(X) if D is None else np.ascontiguousarray(D, dtype=float)
     _pair_sums(
         X,
         np.ascontiguousarray(Y, dtype=float),
         np.ascontiguousarray(F, dtype=float),
+        D,
         np.ascontiguousarray(deltas, dtype=float),
         float(box),
         dr,

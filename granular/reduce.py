@@ -52,7 +52,7 @@ SERIES_COLUMNS = [
     "max_overlap",
 ]
 CONTACT_COLUMNS = ["step", "i", "j", "nx", "ny", "dist", "force", "un_pre", "f_bc", "persistent"]
-GRAIN_COLUMNS = ["step", "i", "x", "y", "vx", "vy", "m"]
+GRAIN_COLUMNS = ["step", "i", "x", "y", "vx", "vy", "d", "m"]
 N_THETA_BINS = 36
 XI_NAMES = ("span", "chem", "corr")
 XI_HEADLINE = "corr"
@@ -238,7 +238,9 @@ def _sampled_sums(tables, paths, run, series, warnings):
     dt = float(run["params"]["dt"])
     mass_mean = float(run["mass_mean"])
     theta_edges = fabric.angular_bins(N_THETA_BINS)
-    redges = forces.r_bins(box)
+    # largest diameter: mean 1 rescaled from [1 - p, 1 + p]; 2 % margin for the rescaling
+    d_max = 1.02 * (1.0 + float(run["params"].get("polydispersity", 0.2) or 0.0))
+    redges = forces.r_bins(box, d_max=d_max)
     fedges = forces.force_bins()
     f_mean, n_contacts_total = mean_contact_force(tables["contacts"], paths["contacts"], first)
     pf_counts = np.zeros(fedges.size - 1)
@@ -260,7 +262,7 @@ def _sampled_sums(tables, paths, run, series, warnings):
             raise UserError(f"{str(paths['grains'])!r} has grain ids outside 0..{N - 1}")
         flat = local_g * N + gi
 
-        X, Y, VX, VY, M = (_grid(g[k], flat, S, N) for k in ("x", "y", "vx", "vy", "m"))
+        X, Y, VX, VY, D, M = (_grid(g[k], flat, S, N) for k in ("x", "y", "vx", "vy", "d", "m"))
         # contacts: local step index into this chunk's grain steps
         cstep = c["step"]
         loc = np.searchsorted(steps, cstep)
@@ -290,7 +292,7 @@ def _sampled_sums(tables, paths, run, series, warnings):
         )
         t = _times(steps, series, dt)
         deltas = np.mod(shear * box * t, box) if shear != 0.0 else np.zeros(S)
-        acc["pairs"].append(forces.pair_step_sums(X, Y, gf.reshape(S, N), deltas, box, redges))
+        acc["pairs"].append(forces.pair_step_sums(X, Y, gf.reshape(S, N), deltas, box, redges, D))
         # pre-collisional velocity correlation over colliding contacts (SPEC 4, Eq. precoll)
         DVX = VX - shear * (Y - 0.5 * box)
         coll = c["un_pre"] < 0
