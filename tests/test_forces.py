@@ -71,3 +71,13 @@ def test_force_histogram_density():
     assert counts.tolist() == [1, 2, 0, 0] and over == 1
     dens = forces.force_density(edges, counts, over)
     assert np.sum(dens * np.diff(edges)) == pytest.approx(0.75)
+
+
+def test_pairs_are_binned_by_reduced_distance():
+    # two small grains (d = 0.8) in contact at r = 0.8: rho = r / sigma_ij = 1
+    edges = forces.r_bins(10.0, 0.1)
+    X, Y, F, D = (np.array([v]) for v in ([1.0, 1.8], [1.0, 1.0], [1.0, 1.0], [0.8, 0.8]))
+    s = forces.pair_step_sums(X, Y, F, np.zeros(1), 10.0, edges, D)
+    nb = edges.size - 1
+    k = int(np.nonzero(s[0, 2 * nb : 3 * nb])[0][0])
+    assert edges[k] <= 1.0 + 1e-9 and edges[k + 1] > 1.0
