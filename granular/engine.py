@@ -39,7 +39,7 @@ N_SI = 8
 def run_steps(
     x, y, vx, vy, rad, m, inv_m, L, shear_rate, dt, e, step0, nsteps,
     pi, pj, pairP, disp, since, skin, tol, max_iter, by_cluster, warm_start, sample_first,
-    ser_f, ser_i,
+    ser_f, ser_i, omega,
 ):  # fmt: skip
     """Advance ``nsteps`` CD steps from step index ``step0`` (time ``step0 * dt``).
 
@@ -176,7 +176,7 @@ def run_steps(
 
         iters, resid, ok, updates = solve(
             nc, c_i, c_j, c_nx, c_ny, c_img, c_mu, c_b, c_P, vx, vy, inv_m, gdL, tol,
-            max_iter, vref, by_cluster, parent, idx, True,
+            max_iter, vref, by_cluster, parent, idx, True, omega,
         )  # fmt: skip
         # open pairs that the solved velocities would shut join the problem; re-solve
         for _round in range(20):
@@ -190,7 +190,7 @@ def run_steps(
             nc = nc_new
             it2, res2, ok2, upd2 = solve(
                 nc, c_i, c_j, c_nx, c_ny, c_img, c_mu, c_b, c_P, vx, vy, inv_m, gdL, tol,
-                max_iter, vref, by_cluster, parent, idx, False,
+                max_iter, vref, by_cluster, parent, idx, False, omega,
             )  # fmt: skip
             iters += it2
             resid = res2
@@ -330,7 +330,7 @@ class Engine:
     """
 
     def __init__(self, x, y, vx, vy, d, L, shear_rate, dt, e, tol=1e-4, max_iter=5000,
-                 skin=0.2, by_cluster=True, warm_start=True, step=0):  # fmt: skip
+                 skin=0.2, by_cluster=True, warm_start=True, step=0, omega=1.0):  # fmt: skip
         self.x = np.ascontiguousarray(x, dtype=np.float64).copy()
         self.y = np.ascontiguousarray(y, dtype=np.float64).copy()
         self.vx = np.ascontiguousarray(vx, dtype=np.float64).copy()
@@ -348,6 +348,7 @@ class Engine:
         self.skin = float(skin)
         self.by_cluster = bool(by_cluster)
         self.warm_start = bool(warm_start)
+        self.omega = float(omega)
         self.step = int(step)
         n = self.x.shape[0]
         self.pi = np.empty(0, dtype=np.int32)
@@ -375,7 +376,7 @@ class Engine:
             self.x, self.y, self.vx, self.vy, self.rad, self.m, self.inv_m, self.L,
             self.shear_rate, self.dt, self.e, self.step, nsteps, self.pi, self.pj, self.pairP,
             self.disp, self.since, self.skin, self.tol, self.max_iter, self.by_cluster,
-            self.warm_start, sample_first, ser_f, ser_i,
+            self.warm_start, sample_first, ser_f, ser_i, self.omega,
         )  # fmt: skip
         self.step += nsteps
         out = dict(zip(SAMPLE_FIELDS, sample, strict=True)) if sample_first else None

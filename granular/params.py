@@ -40,6 +40,7 @@ class RunParams:
     scene: str | None = None
     threads: int = 1
     skin: float = 0.2
+    omega: float = 1.5
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -91,6 +92,7 @@ class RunParams:
         check_range("polydispersity", self.polydispersity, 0.0, 0.5, hi_open=True)
         check_range("threads", self.threads, 1, None)
         check_range("skin", self.skin, 0.0, 1.0, lo_open=True)
+        check_range("omega", self.omega, 0.0, 2.0, lo_open=True, hi_open=True)
         if self.n_steps() < 1:
             raise UserError(
                 f"dt = {self.dt:g} is longer than the run ({self.duration():g}); "

@@ -126,7 +126,7 @@ def simulate(p: RunParams, out_dir, log=sys.stderr, engine_options=None) -> dict
 
     opts = dict(engine_options or {})
     eng = Engine(st["x"], st["y"], st["vx"], st["vy"], d, L, gd, p.dt, p.e, tol=p.tol,
-                 max_iter=p.max_iter, skin=p.skin, **opts)  # fmt: skip
+                 max_iter=p.max_iter, skin=p.skin, omega=p.omega, **opts)  # fmt: skip
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -218,7 +218,7 @@ def simulate(p: RunParams, out_dir, log=sys.stderr, engine_options=None) -> dict
             "max_overlap": stats["max_overlap"],
             "contact_updates": stats["updates"],
         },
-        "engine": {"skin": p.skin, **{k: bool(v) for k, v in opts.items()}},
+        "engine": {"skin": p.skin, "omega": p.omega, **{k: bool(v) for k, v in opts.items()}},
         "warnings": warnings,
     }
     if stats["unconverged"]:

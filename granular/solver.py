@@ -35,6 +35,9 @@ from granular.lees_edwards import pair_separation
 
 # fraction of an overlap removed per step by the velocity bias (SPEC 2: "gently")
 OVERLAP_RELAX = 0.1
+# clusters of at least this many contacts are solved with over-relaxation omega (measured:
+# omega = 1.5 cuts sweeps 2-3x near jamming, and does not help small clusters)
+SOR_MIN_CLUSTER = 32
 
 
 @njit(cache=True)
@@ -156,15 +159,15 @@ def _find(parent, a):
 
 
 @njit(inline="always", cache=True)
-def _update(a, c_i, c_j, c_nx, c_ny, c_img, c_mu, c_b, c_P, vx, vy, inv_m, gdL):
-    """Exact local update of contact a; returns dP (the change of its impulse)."""
+def _update(a, c_i, c_j, c_nx, c_ny, c_img, c_mu, c_b, c_P, vx, vy, inv_m, gdL, omega):
+    """Local update of contact a (exact for omega = 1, over-relaxed above); returns dP."""
     i = c_i[a]
     j = c_j[a]
     nx = c_nx[a]
     ny = c_ny[a]
     un = (vx[j] + c_img[a] * gdL - vx[i]) * nx + (vy[j] - vy[i]) * ny
     p_old = c_P[a]
-    p_new = p_old - c_mu[a] * (un + c_b[a])
+    p_new = p_old - omega * c_mu[a] * (un + c_b[a])
     if p_new < 0.0:
         p_new = 0.0
     dp = p_new - p_old
@@ -179,7 +182,7 @@ def _update(a, c_i, c_j, c_nx, c_ny, c_img, c_mu, c_b, c_P, vx, vy, inv_m, gdL):
 
 @njit(cache=True)
 def _sweeps(idx, s0, s1, c_i, c_j, c_nx, c_ny, c_img, c_mu, c_b, c_P, vx, vy, inv_m, gdL,
-            tol, max_iter, vref):  # fmt: skip
+            tol, max_iter, vref, omega):  # fmt: skip
     """Gauss–Seidel sweeps over contacts ``idx[s0:s1]`` until converged.
 
     Returns ``(sweeps, residual, converged)``.
@@ -193,7 +196,7 @@ def _sweeps(idx, s0, s1, c_i, c_j, c_nx, c_ny, c_img, c_mu, c_b, c_P, vx, vy, in
         sump = 0.0
         for s in range(s0, s1):
             a = idx[s]
-            dp = _update(a, c_i, c_j, c_nx, c_ny, c_img, c_mu, c_b, c_P, vx, vy, inv_m, gdL)
+            dp = _update(a, c_i, c_j, c_nx, c_ny, c_img, c_mu, c_b, c_P, vx, vy, inv_m, gdL, omega)
             adp = abs(dp)
             if adp > maxdp:
                 maxdp = adp
@@ -213,13 +216,14 @@ def _sweeps(idx, s0, s1, c_i, c_j, c_nx, c_ny, c_img, c_mu, c_b, c_P, vx, vy, in
 
 @njit(cache=True)
 def solve(nc, c_i, c_j, c_nx, c_ny, c_img, c_mu, c_b, c_P, vx, vy, inv_m, gdL, tol,
-          max_iter, vref, by_cluster, parent, idx, apply_start):  # fmt: skip
+          max_iter, vref, by_cluster, parent, idx, apply_start, omega):  # fmt: skip
     """Solve the frictionless contact problem for the ``nc`` candidates in place.
 
     On entry ``vx, vy`` are the free (pre-step) velocities and ``c_P`` the warm-start
     impulses; on exit ``c_P`` are the impulses and ``vx, vy`` the post-step velocities,
     ``v+ = v- + M^-1 H^T P``. ``parent`` (N,) and ``idx`` (>= nc,) are work arrays. With
     ``apply_start`` False the velocities already include the impulses ``c_P`` (a re-solve).
+    ``omega`` is the over-relaxation factor of projected SOR (1 = plain Gauss–Seidel).
 
     Returns ``(max_sweeps, worst_residual, all_converged, contact_updates)``.
     """
@@ -238,7 +242,7 @@ def solve(nc, c_i, c_j, c_nx, c_ny, c_img, c_mu, c_b, c_P, vx, vy, inv_m, gdL, t
         for a in range(nc):
             idx[a] = a
         it, res, ok = _sweeps(idx, 0, nc, c_i, c_j, c_nx, c_ny, c_img, c_mu, c_b, c_P, vx, vy,
-                              inv_m, gdL, tol, max_iter, vref)  # fmt: skip
+                              inv_m, gdL, tol, max_iter, vref, omega)  # fmt: skip
         return it, res, ok, it * nc
 
     for a in range(nc):
@@ -270,13 +274,15 @@ def solve(nc, c_i, c_j, c_nx, c_ny, c_img, c_mu, c_b, c_P, vx, vy, inv_m, gdL, t
             s1 += 1
         if s1 - s0 == 1:
             # isolated binary collision: one exact update is the closed-form solution
-            _update(idx[s0], c_i, c_j, c_nx, c_ny, c_img, c_mu, c_b, c_P, vx, vy, inv_m, gdL)
+            _update(idx[s0], c_i, c_j, c_nx, c_ny, c_img, c_mu, c_b, c_P, vx, vy, inv_m, gdL, 1.0)
             updates += 1
             if max_it < 1:
                 max_it = 1
         else:
+            # over-relaxation pays only on large (dense, percolating) clusters
+            om = omega if s1 - s0 >= SOR_MIN_CLUSTER else 1.0
             it, res, ok = _sweeps(idx, s0, s1, c_i, c_j, c_nx, c_ny, c_img, c_mu, c_b, c_P, vx,
-                                  vy, inv_m, gdL, tol, max_iter, vref)  # fmt: skip
+                                  vy, inv_m, gdL, tol, max_iter, vref, om)  # fmt: skip
             updates += it * (s1 - s0)
             if it > max_it:
                 max_it = it

@@ -59,6 +59,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--threads", type=int, default=None, help="numba threads (default NUMBA_NUM_THREADS or 1)"
     )
     p.add_argument("--skin", type=float, default=_D.skin, help="Verlet skin (d)")
+    p.add_argument(
+        "--omega",
+        type=float,
+        default=_D.omega,
+        help="over-relaxation of large clusters' Gauss-Seidel sweeps, (0, 2)",
+    )
 
 
 def main(args) -> int:
