@@ -155,8 +155,8 @@ def run_steps(
 
         nc, nn = find_candidates(
             x, y, vx, vy, rad, inv_m, pi, pj, pairP, L, delta, shear_rate, dt, e, eps_c,
-            skin_c, vscale, c_pair, c_i, c_j, c_nx, c_ny, c_dist, c_gap, c_un, c_img, c_mu, c_b, c_P,
-            c_Pprev, warm_start, near, near_un,
+            skin_c, vscale, c_pair, c_i, c_j, c_nx, c_ny, c_dist, c_gap, c_un, c_img, c_mu,
+            c_b, c_P, c_Pprev, warm_start, near, near_un,
         )  # fmt: skip
 
         # reference approach speed of the convergence criterion

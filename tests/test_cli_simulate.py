@@ -84,8 +84,9 @@ def test_scene_missing_field(tmp_path):
 def test_outputs_follow_the_contract(tmp_path):
     """A small sheared cell writes run.json and three tables with the contract's columns and
     metadata (parameters, version, thread count)."""
-    r, out = run_cli(["--e", "0.5", "--nu", "0.6", "--dt", "2e-3", "--n-grains", "100",
-                      "--strain", "1", "--transient", "0.5", "--sample-every", "0.1"], tmp_path)  # fmt: skip
+    args = ["--e", "0.5", "--nu", "0.6", "--dt", "2e-3", "--n-grains", "100", "--strain", "1",
+            "--transient", "0.5", "--sample-every", "0.1"]  # fmt: skip
+    r, out = run_cli(args, tmp_path)
     assert r.returncode == 0, r.stderr
     run = json.loads((out / "run.json").read_text())
     assert run["steps"] == 500 and run["transient_steps"] == 250 and run["mode"] == "shear"
