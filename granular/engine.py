@@ -382,6 +382,21 @@ class Engine:
         out = dict(zip(SAMPLE_FIELDS, sample, strict=True)) if sample_first else None
         return ser_f, ser_i, out
 
+    def rescale_temperature(self, T: float) -> float:
+        """Scale the peculiar velocities so that the granular temperature is exactly ``T``.
+
+        Used by elastic equilibrium runs only: multi-contact events within a step cost an
+        O(dt) amount of energy even at e = 1 (see tests/test_conservation.py); hard-disk
+        equilibrium structure does not depend on T, so rescaling removes the drift without
+        biasing chi or xi_el. Returns the factor applied to the velocities.
+        """
+        cx = self.vx - self.shear_rate * (self.y - 0.5 * self.L)
+        t_now = float(np.sum(self.m * (cx**2 + self.vy**2)) / self.m.sum())
+        f = float(np.sqrt(T / t_now))
+        self.vx = np.ascontiguousarray(self.shear_rate * (self.y - 0.5 * self.L) + f * cx)
+        self.vy = np.ascontiguousarray(f * self.vy)
+        return f
+
     def kinetic_energy_peculiar(self) -> float:
         """(1/2) sum m |v - u(y)|^2, in m gamma_dot^2 d^2 (or m T0)."""
         cx = self.vx - self.shear_rate * (self.y - 0.5 * self.L)

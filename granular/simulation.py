@@ -139,6 +139,7 @@ def simulate(p: RunParams, out_dir, log=sys.stderr, engine_options=None) -> dict
 
     stats = {"iter_sum": 0, "iter_max": 0, "unconverged": 0, "max_overlap": 0.0, "updates": 0}
     sampled = 0
+    thermostat = {"rescales": 0, "max_change": 0.0}
     wall0 = time.perf_counter()
     next_report = 0.1
     with (
@@ -171,6 +172,10 @@ def simulate(p: RunParams, out_dir, log=sys.stderr, engine_options=None) -> dict
                 at = s + (int(bad[0]) if bad.size else length - 1)
                 raise SimulationError(f"non-finite state at step {at} (t = {at * p.dt:g})")
             w_series.append(_series_columns(s, ser_f, ser_i, gd))
+            if p.mode == "equilibrium":
+                f = eng.rescale_temperature(p.T0)
+                thermostat["rescales"] += 1
+                thermostat["max_change"] = max(thermostat["max_change"], abs(f * f - 1.0))
             if smp is not None:
                 k = smp["i"].shape[0]
                 w_contacts.append({
@@ -221,6 +226,9 @@ def simulate(p: RunParams, out_dir, log=sys.stderr, engine_options=None) -> dict
         "engine": {"skin": p.skin, "omega": p.omega, **{k: bool(v) for k, v in opts.items()}},
         "warnings": warnings,
     }
+    if p.mode == "equilibrium":
+        # relative change of T removed at each rescale to T0 (see Engine.rescale_temperature)
+        run["thermostat"] = thermostat
     if stats["unconverged"]:
         print(f"granular simulate: warning: {stats['unconverged']} of {nsteps} steps hit "
               f"max_iter = {p.max_iter} before tol = {p.tol:g}", file=log)  # fmt: skip
