@@ -430,7 +430,8 @@ def fig_anisotropy(obs):
             no_data(ax)
     for ax in axes[1]:
         ax.set_xlabel(r"packing fraction $\nu$")
-    axes[0, 0].legend(fontsize=7)
+    if axes[0, 0].get_legend_handles_labels()[0]:
+        axes[0, 0].legend(fontsize=7)
     fig.suptitle("Fourier components of C(theta) and F_bc(theta) (theta clockwise from flow)")
     return fig
 
@@ -466,7 +467,8 @@ def fig_network(obs):
         ax.set_xlabel(r"packing fraction $\nu$")
         if not drew[k]:
             no_data(ax)
-        ax.legend(fontsize=7, loc="upper left")
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=7, loc="upper left")
     # inset: z against dt for every (e, nu) with several dt
     ins = axes[0].inset_axes([0.58, 0.1, 0.38, 0.36])
     n = 0

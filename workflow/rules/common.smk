@@ -145,7 +145,10 @@ def _module_file(mod):
     if not parts:
         return PKG_DIR / "__init__.py"
     rel = Path(*parts)
-    for cand in (PKG_DIR / rel.parent / f"{rel.name}.py", PKG_DIR / rel / "__init__.py"):
+    for cand in (
+        PKG_DIR / rel.parent / f"{rel.name}.py",
+        PKG_DIR / rel / "__init__.py",
+    ):
         if cand.is_file():
             return cand
     return None
@@ -178,10 +181,7 @@ def source_hash(command):
 
 
 VERSION = granular.__version__
-SRC = {
-    cmd: source_hash(cmd)
-    for cmd in ("simulate", "reduce", "collect", "plot")
-}
+SRC = {cmd: source_hash(cmd) for cmd in ("simulate", "reduce", "collect", "plot")}
 
 
 # ---------------------------------------------------------------- cost model ----------------
@@ -212,7 +212,9 @@ def runtime_min(minutes, attempt=1):
     """SLURM runtime request [min]: safety factor and floor from ``resources``, times the
     attempt number (a job killed at its limit is retried with more time)."""
     r = config["resources"]
-    return int(math.ceil(attempt * max(r["runtime_floor_min"], r["runtime_factor"] * minutes)))
+    return int(
+        math.ceil(attempt * max(r["runtime_floor_min"], r["runtime_factor"] * minutes))
+    )
 
 
 def cell_runtime(wildcards, attempt):

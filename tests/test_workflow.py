@@ -1,0 +1,448 @@
+"""The study workflow (issue 4): Snakemake files, config schema, collect, figures, and an
+end-to-end run of a tiny study in a temporary directory.
+
+The end-to-end test needs ``granular simulate`` and ``granular reduce``; it is skipped (with
+the reason) while either command is missing, and runs otherwise (about a minute on 2 cores).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import math
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+sys.path.insert(0, str(Path(__file__).parent))
+
+from _synthetic import write_cells  # noqa: E402
+
+from granular import collect as gc  # noqa: E402
+from granular import figures as gf  # noqa: E402
+from granular.errors import UserError  # noqa: E402
+from granular.speed_vs_error import COLUMNS as SVE_COLUMNS  # noqa: E402
+from granular.speed_vs_error import speed_vs_error_table  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+SNAKEMAKE = shutil.which("snakemake")
+SNAKEFMT = shutil.which("snakefmt")
+
+needs_snakemake = pytest.mark.skipif(SNAKEMAKE is None, reason="snakemake is not installed")
+
+
+def _has(module: str) -> bool:
+    try:
+        return importlib.util.find_spec(module) is not None
+    except ModuleNotFoundError:
+        return False
+
+
+ENGINE_READY = _has("granular.commands.simulate") and _has("granular.commands.reduce")
+
+TINY = """
+n_grains: 100
+seed: 0
+polydispersity: 0.2
+threads: 1
+shear:
+  e: [0.75, 0.0]
+  nu: [0.3, 0.7]
+  dt: [0.004, 0.002]
+  dt_rules: []
+  strain: 2.0
+  transient: 0.5
+  tol: 1.0e-4
+  max_iter: null
+  sample_every: 0.05
+equilibrium:
+  time: 2.0
+  transient: 0.5
+  dt: 0.002
+  T0: 1.0
+  tol: 1.0e-4
+  sample_every: 0.1
+speed_vs_error:
+  cells:
+    - {e: 0.0, nu: 0.7}
+  dt: [0.004, 0.002]
+  tol: [1.0e-3, 1.0e-4]
+  design: cross
+  strain: 1.5
+  transient: 0.5
+  max_iter: null
+figures:
+  polar_cell: {e: 0.0, nu: 0.79}
+  xi_estimator: corr
+  xi_threshold: 1.25
+"""
+
+FIGURES = [
+    "stress_large_e",
+    "stress_small_e",
+    "polar",
+    "anisotropy",
+    "network",
+    "collapse",
+    "collapse_estimators",
+    "speed_vs_error",
+]
+
+
+def workdir(tmp_path: Path) -> Path:
+    """A copy of the workflow (Snakefile, workflow/, config/, profiles/) in ``tmp_path``."""
+    for name in ("Snakefile", "workflow", "config", "profiles"):
+        src = ROOT / name
+        if src.is_dir():
+            shutil.copytree(src, tmp_path / name)
+        else:
+            shutil.copy(src, tmp_path / name)
+    return tmp_path
+
+
+def snakemake(cwd: Path, *args: str, timeout: float = 300) -> subprocess.CompletedProcess:
+    """Run the snakemake CLI in ``cwd`` without the workflow profile."""
+    return subprocess.run(
+        [SNAKEMAKE, "--workflow-profile", "none", *args],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+
+
+# ---------------------------------------------------------------- Snakemake files ----------
+
+
+@needs_snakemake
+def test_default_target_is_the_study(tmp_path):
+    """Plain `snakemake -n` (the root Snakefile's default target) plans the whole study."""
+    wd = workdir(tmp_path)
+    r = snakemake(wd, "-n", "-j2")
+    assert r.returncode == 0, r.stderr + r.stdout
+    out = r.stdout + r.stderr
+    for rule in ("simulate", "equilibrate", "reduce", "collect", "figure_collapse", "all"):
+        assert f"\n{rule} " in out or f"\n{rule}  " in out, rule
+    # 6 e x 14 nu x 2 dt sheared cells (the job table lists the count after the rule name)
+    counts = dict(
+        line.split()[:2] for line in out.splitlines() if len(line.split()) == 2 and line[0] != " "
+    )
+    assert counts.get("simulate") == "168"
+    assert counts.get("equilibrate") == "14"
+
+
+@needs_snakemake
+def test_workflow_profile_default_is_used(tmp_path):
+    """A plain `snakemake` picks profiles/default (2 cores)."""
+    wd = workdir(tmp_path)
+    r = subprocess.run(
+        [SNAKEMAKE, "-n"], cwd=wd, capture_output=True, text=True, timeout=120
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    assert "profiles/default" in r.stderr + r.stdout
+
+
+@needs_snakemake
+@pytest.mark.parametrize(
+    "bad, message",
+    [
+        ("n_grain: 100\n", "Additional properties are not allowed ('n_grain' was unexpected)"),
+        ("shear:\n  strain: ten\n", "'ten' is not of type 'number'"),
+        ("shear:\n  tol: 1e-4\n", "'1e-4' is not valid"),
+        ("figures:\n  xi_estimator: best\n", "'best' is not one of"),
+    ],
+)
+def test_schema_rejects_wrong_key_or_type(tmp_path, bad, message):
+    wd = workdir(tmp_path)
+    (wd / "bad.yaml").write_text(bad)
+    r = snakemake(wd, "-n", "--configfile", "bad.yaml")
+    assert r.returncode != 0
+    out = r.stdout + r.stderr
+    assert "Error validating config file" in out
+    assert message in out, out[-2000:]
+
+
+@needs_snakemake
+def test_noncanonical_wildcard_is_refused(tmp_path):
+    wd = workdir(tmp_path)
+    r = snakemake(wd, "-n", "results/cells/e=0.5/nu=0.70/dt=0.001/run.json")
+    assert "request nu=0.7 instead" in r.stdout + r.stderr
+
+
+@needs_snakemake
+def test_lint_is_clean(tmp_path):
+    wd = workdir(tmp_path)
+    r = snakemake(wd, "--lint")
+    out = r.stdout + r.stderr
+    assert r.returncode == 0, out
+    assert "Congratulations, your workflow is in a good condition" in out, out
+
+
+@pytest.mark.skipif(SNAKEFMT is None, reason="snakefmt is not installed")
+def test_snakefmt_check():
+    r = subprocess.run(
+        [SNAKEFMT, "--check", "Snakefile", "workflow"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert r.returncode == 0, r.stderr + r.stdout
+
+
+# ---------------------------------------------------------------- collect ------------------
+
+
+@pytest.mark.parametrize("x", [0.0, 0.3, 0.99, 1.0, 1.7, -0.4])
+@pytest.mark.parametrize("n", [0, 1, 2, 5, 11])
+def test_closed_form_sums_equal_explicit_at_integer_L(x, n):
+    ref = gc.partial_sum(x, n)
+    assert gc.geometric_sum(x, n) == pytest.approx(ref, rel=1e-9, abs=1e-12)
+    assert gc.geometric_sum(x, n, "interp") == pytest.approx(ref, rel=1e-12, abs=1e-12)
+    for q in (x, 0.5 * x, x + 0.2):
+        ref2 = gc.partial_double_sum(q, x, n)
+        assert gc.double_sum(q, x, n) == pytest.approx(ref2, rel=1e-7, abs=1e-10)
+
+
+def test_network_rhs_limits():
+    # a pair network (xi/xi_el = 1) has no excess force
+    assert gc.network_rhs(3, 0.8, 0.4, 0.2, 0.1, 0.1, 0.0, 1.0) == (0.0, 0.0, 0.0)
+    # one link (L = 1): rhs_p = r, rhs_s = (a_f q + a_c (q + r)) / 2
+    z, Phi, Psi, a_c, a_f = 1.5, 0.8, 0.4, 0.2, 0.1
+    r, q = Phi * (z - 1), Psi * (z - 1)
+    p, s, xx = gc.network_rhs(z, Phi, Psi, a_c, 0.0, a_f, 0.0, 2.0)
+    assert p == pytest.approx(r)
+    assert s == pytest.approx(0.5 * (a_f * q + a_c * (q + r)))
+    assert xx == pytest.approx(r)
+    # the energy constraint caps r at 1
+    assert gc.network_rhs(5, 0.8, 0.0, 0, 0, 0, 0, 4.0)[0] == pytest.approx(3.0)
+    assert all(math.isnan(v) for v in gc.network_rhs(math.nan, 0.8, 0.4, 0, 0, 0, 0, 2.0))
+
+
+def test_collect_tables(tmp_path):
+    cells, eqs = write_cells(tmp_path / "results")
+    obs = gc.observables_table([tmp_path / "results" / "cells"])  # a directory is searched
+    assert len(obs) == len(cells) == 12
+    assert list(obs.columns[: len(gc.OBSERVABLE_COLUMNS)]) == gc.OBSERVABLE_COLUMNS
+    assert obs["path"].str.contains("e=").all()
+    col = gc.collapse_table(obs, "chem")
+    for part in ("p", "s", "xx"):
+        for c in (f"lhs_{part}", f"lhs_{part}_err", f"rhs_{part}_chem", f"rhs_{part}_corr_interp"):
+            assert c in col.columns
+    assert (col["xi_estimator"] == "chem").all()
+    # xi_ratio_corr is null in the dilute synthetic cells: NaN rhs, not an exception
+    assert col.loc[col["nu"] == 0.3, "rhs_p_corr"].isna().all()
+    eq = gc.equilibrium_table(eqs)
+    assert list(eq.columns[: len(gc.EQUILIBRIUM_COLUMNS)]) == gc.EQUILIBRIUM_COLUMNS
+    with pytest.raises(UserError, match="does not exist"):
+        gc.read_observables(tmp_path / "nope" / "observables.json")
+
+
+def test_speed_vs_error_table(tmp_path):
+    dirs = []
+    for dt, tol in [(0.004, 1e-5), (0.002, 1e-5), (0.002, 1e-3)]:
+        d = tmp_path / f"e=0/nu=0.7/dt={dt:g}/tol={tol:g}"
+        d.mkdir(parents=True)
+        run = {"params": {"e": 0.0, "nu": 0.7, "dt": dt, "tol": tol, "shear_rate": 1.0}}
+        run.update(steps=int(round(5 / dt)), wall_s=10.0 * 0.004 / dt, n_grains=100)
+        (d / "run.json").write_text(json.dumps(run))
+        obs = {"p_s": 1 + dt + tol, "p_s_err": 1e-3, "s_s": 0.5, "s_s_err": 1e-3, "z": None}
+        (d / "observables.json").write_text(json.dumps(obs))
+        dirs.append(d)
+    df = speed_vs_error_table(dirs)
+    assert list(df.columns) == SVE_COLUMNS
+    ref = df[df["is_reference"]]
+    assert len(ref) == 1 and ref["dt"].iloc[0] == 0.002 and ref["tol"].iloc[0] == 1e-5
+    assert ref["err_p_s"].iloc[0] == 0.0
+    coarse = df[(df["dt"] == 0.004)].iloc[0]
+    assert coarse["err_p_s"] == pytest.approx(0.002 / (1 + 0.002 + 1e-5))
+    assert coarse["wall_per_strain"] == pytest.approx(10.0 / 5.0)
+    assert df["err_z"].isna().all()
+
+
+# ---------------------------------------------------------------- figures ------------------
+
+
+@pytest.fixture
+def tables(tmp_path):
+    """Synthetic observables/collapse/equilibrium CSVs like the workflow writes."""
+    cells, eqs = write_cells(tmp_path / "results")
+    obs = gc.observables_table(cells)
+    paths = {k: tmp_path / f"{k}.csv" for k in ("observables", "collapse", "equilibrium")}
+    gc.write_csv(obs, paths["observables"])
+    gc.write_csv(gc.collapse_table(obs, "corr"), paths["collapse"])
+    gc.write_csv(gc.equilibrium_table(eqs), paths["equilibrium"])
+    return paths
+
+
+def _check_written(paths):
+    assert [p.suffix for p in paths] == [".png", ".pdf"]
+    for p in paths:
+        assert p.is_file() and p.stat().st_size > 1000
+
+
+@pytest.mark.parametrize(
+    "name", ["stress_large_e", "stress_small_e", "anisotropy", "network", "collapse"]
+)
+def test_figures_from_synthetic_tables(tmp_path, tables, name):
+    out = tmp_path / "fig" / f"{name}.png"
+    _check_written(
+        gf.make_figure(
+            name,
+            out,
+            observables=tables["observables"],
+            collapse=tables["collapse"],
+            equilibrium=tables["equilibrium"],
+        )
+    )
+
+
+def test_collapse_estimators_figure(tmp_path, tables):
+    out = tmp_path / "collapse_estimators.png"
+    _check_written(gf.make_figure("collapse_estimators", out, collapse=tables["collapse"]))
+
+
+def test_figures_survive_nan_and_missing_cells(tmp_path, tables):
+    obs = pd.read_csv(tables["observables"])
+    obs = obs[obs["e"] == 0.0].copy()  # no large-e cell at all
+    for c in ("z", "Phi", "C_v", "p_s", "xi_ratio_corr", "a_c"):
+        obs[c] = np.nan
+    obs = obs.drop(columns=["Psi", "a_f_prime"])  # columns missing entirely
+    p = tmp_path / "sparse.csv"
+    obs.to_csv(p, index=False)
+    col = pd.read_csv(tables["collapse"]).iloc[:1]
+    col.loc[:, [c for c in col.columns if c.startswith("rhs_")]] = np.nan
+    pc = tmp_path / "sparse_collapse.csv"
+    col.to_csv(pc, index=False)
+    for name in ("stress_large_e", "stress_small_e", "anisotropy", "network"):
+        _check_written(gf.make_figure(name, tmp_path / f"{name}.png", observables=p))
+    for name in ("collapse", "collapse_estimators"):
+        _check_written(gf.make_figure(name, tmp_path / f"{name}.png", collapse=pc))
+    empty = tmp_path / "empty.csv"
+    pd.DataFrame(columns=SVE_COLUMNS).to_csv(empty, index=False)
+    _check_written(gf.make_figure("speed_vs_error", tmp_path / "sve.png", speed_vs_error=empty))
+
+
+def test_figure_errors_are_user_errors(tmp_path):
+    with pytest.raises(UserError, match="unknown figure"):
+        gf.make_figure("nope", tmp_path / "x.png")
+    with pytest.raises(UserError, match="does not exist"):
+        gf.make_figure("network", tmp_path / "x.png", observables=tmp_path / "missing.csv")
+    with pytest.raises(UserError, match="polar figure needs"):
+        gf.make_figure("polar", tmp_path / "x.png", cell=tmp_path)
+
+
+def test_polar_from_contacts_table(tmp_path):
+    """Without reduced histograms, the polar figure histograms contacts.parquet; contacts
+    along the compressive axis (lab angle -45 deg) give a_c > 0 (theta clockwise)."""
+    from granular.tables import TableWriter, file_metadata
+
+    rng = np.random.default_rng(0)
+    n = 4000
+    lab = np.where(rng.random(n) < 0.7, -np.pi / 4, rng.uniform(-np.pi, np.pi, n))
+    lab = lab + 0.2 * rng.standard_normal(n)
+    cols = {
+        "step": np.repeat(np.arange(40), n // 40),
+        "i": rng.integers(0, 100, n),
+        "j": rng.integers(0, 100, n),
+        "nx": np.cos(lab),
+        "ny": np.sin(lab),
+        "dist": np.ones(n),
+        "impulse": np.ones(n),
+        "force": np.ones(n),
+        "un_pre": -np.ones(n),
+        "un_post": np.zeros(n),
+        "f_bc": rng.random(n),
+        "persistent": np.zeros(n, bool),
+        "image": np.zeros(n, np.int8),
+    }
+    meta = file_metadata({"e": 0.0, "nu": 0.79, "dt": 0.002}, 1)
+    with TableWriter(tmp_path / "contacts.parquet", "contacts", meta) as w:
+        w.append(cols)
+    data = gf.cell_angular(tmp_path)
+    assert data["a_c"] > 0.3
+    assert np.trapezoid(data["C"], data["theta"]) == pytest.approx(1.0, rel=0.05)
+    _check_written(gf.make_figure("polar", tmp_path / "polar.png", cell=tmp_path))
+
+
+# ---------------------------------------------------------------- end to end ---------------
+
+
+def expected_outputs():
+    out = [
+        "results/tables/observables.csv",
+        "results/tables/collapse.csv",
+        "results/tables/equilibrium.csv",
+        "results/tables/speed_vs_error.csv",
+    ]
+    for name in FIGURES:
+        out += [f"results/figures/{name}.png", f"results/figures/{name}.pdf"]
+    for e in ("0.75", "0"):
+        for nu in ("0.3", "0.7"):
+            for dt in ("0.004", "0.002"):
+                d = f"results/cells/e={e}/nu={nu}/dt={dt}"
+                out += [f"{d}/{f}" for f in ("run.json", "series.parquet", "contacts.parquet")]
+                out += [f"{d}/grains.parquet", f"{d}/observables.json"]
+    for nu in ("0.3", "0.7"):
+        out += [
+            f"results/equilibrium/nu={nu}/run.json",
+            f"results/equilibrium/nu={nu}/observables.json",
+        ]
+    return out
+
+
+@needs_snakemake
+@pytest.mark.skipif(not ENGINE_READY, reason="granular simulate/reduce are not in the package yet")
+def test_tiny_study_end_to_end(tmp_path):
+    wd = workdir(tmp_path)
+    (wd / "tiny.yaml").write_text(TINY)
+    t0 = time.perf_counter()
+    r = snakemake(wd, "-j2", "--configfile", "tiny.yaml", timeout=600)
+    elapsed = time.perf_counter() - t0
+    assert r.returncode == 0, (r.stdout + r.stderr)[-6000:]
+    missing = [p for p in expected_outputs() if not (wd / p).is_file()]
+    assert not missing, missing
+    tables = wd / "results" / "tables"
+    obs = pd.read_csv(tables / "observables.csv")
+    assert len(obs) == 8
+    assert set(gc.OBSERVABLE_COLUMNS) <= set(obs.columns)
+    assert np.isfinite(obs["p_s"]).all() and (obs["p_s"] > 0).all()
+    col = pd.read_csv(tables / "collapse.csv")
+    for part in ("p", "s", "xx"):
+        assert {f"lhs_{part}", f"lhs_{part}_err", f"rhs_{part}", f"rhs_{part}_err"} <= set(
+            col.columns
+        )
+    assert (col["xi_estimator"] == "corr").all()
+    eq = pd.read_csv(tables / "equilibrium.csv")
+    assert len(eq) == 2 and set(gc.EQUILIBRIUM_COLUMNS) <= set(eq.columns)
+    sve = pd.read_csv(tables / "speed_vs_error.csv")
+    assert list(sve.columns) == SVE_COLUMNS and len(sve) == 3
+    assert sve["is_reference"].sum() == 1
+    # logs and benchmarks of every simulation
+    assert len(list((wd / "results" / "benchmarks" / "simulate").rglob("*.tsv"))) == 8
+    assert (wd / "results" / "logs" / "collect.log").is_file()
+    # a second run has nothing to do
+    r2 = snakemake(wd, "-n", "-j2", "--configfile", "tiny.yaml")
+    assert r2.returncode == 0
+    out2 = r2.stdout + r2.stderr
+    reasons = sorted(
+        {
+            ln.strip()[:300]
+            for ln in out2.splitlines()
+            if "reason:" in ln and "another job" not in ln
+        }
+    )
+    # (a source file of the package edited during the run is a legitimate rerun trigger)
+    assert "Nothing to be done" in out2, reasons
+    # the HTML report builds from the same results
+    r3 = snakemake(wd, "--configfile", "tiny.yaml", "--report", "report.html")
+    assert r3.returncode == 0, (r3.stdout + r3.stderr)[-3000:]
+    assert (wd / "report.html").stat().st_size > 10_000
+    print(f"tiny study: {elapsed:.0f} s")
+    assert elapsed < 180, f"the tiny study took {elapsed:.0f} s"
