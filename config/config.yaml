@@ -1,14 +1,14 @@
 # The full study of SPEC section 7: `snakemake -j2` (or plain `snakemake`, profiles/default).
 #
 # PROVISIONAL COST NUMBERS: strain, transient, the dt lists and the solver tolerance below
-# are sized from a quick probe of the engine (N = 1000, 1 thread, the first strain unit
-# from the initial state; see `resources` at the end), not from the engine's benchmark.
-# Replace them once that benchmark (benchmarks/) and the speed-vs-error study (issue 5)
-# are in. The probe says the cost is dominated by the near-jamming cells (nu >= 0.77:
-# 15-50 us per grain and step, hundreds of solver sweeps per step), so the strains are
-# short: 7 strain units averaged per cell. With these numbers: 6 e x 14 nu x 2 dt = 168
-# sheared cells, 14 elastic runs and 18 speed-vs-error runs, about 55-60 min on 2 cores
-# if e > 0 costs no more than e = 0 at the same nu.
+# are sized from quick probes of the engine (N = 1000, 1 thread, this machine; see
+# `resources` at the end), not from a recorded run of benchmarks/bench_engine.py nor from
+# the speed-vs-error study (issue 5). Revisit them when those are in. Cost is dominated by
+# the near-jamming cells (nu >= 0.77: ~10-20 us per grain and step, ~340 solver sweeps per
+# step at nu = 0.79, e = 0), so the runs are short: 10 strain units averaged per cell.
+# Estimate: 6 e x 14 nu x 2 dt = 168 sheared cells (~70 core-min), 14 elastic runs (~5),
+# 18 speed-vs-error runs (~9) and the reductions: about 45-55 min on 2 cores, if e > 0
+# costs no more than e = 0 at the same nu.
 #
 # Units: time in 1/gamma_dot (sheared) or d/sqrt(T0) (equilibrium), length in mean diameters.
 # Every number is written with a decimal point or an exponent with a dot (1.0e-4): YAML reads
@@ -31,8 +31,8 @@ shear:
     - {e_min: 0.7, nu_max: 0.35, dt: [0.001, 0.0005]}
     # dense flows are cold: larger steps, and each step costs many solver sweeps
     - {nu_min: 0.64, dt: [0.004, 0.002]}
-  strain: 10.0         # total strain of a run, transient included (provisional; SPEC default 40)
-  transient: 3.0       # strain discarded before averaging (provisional; SPEC default 10)
+  strain: 15.0         # total strain of a run, transient included (provisional; SPEC default 40)
+  transient: 5.0       # strain discarded before averaging (provisional; SPEC default 10)
   tol: 1.0e-4          # solver tolerance (provisional until the speed-vs-error study)
   max_iter: null       # null: the engine's default cap (unconverged steps are counted)
   sample_every: 0.05   # contacts/grains sampling interval [1/gamma_dot]
@@ -69,10 +69,11 @@ figures:
   xi_threshold: 1.25
 
 resources:             # cluster requests only (profiles/slurm); no effect on results
-  # wall time per grain and step [us] against nu, piecewise linear: the quick probe
-  # (e = 0.92 at nu = 0.1, e = 0.5 up to 0.7, e = 0 above; 1 thread, this machine)
+  # wall time per grain and step [us] against nu, piecewise linear, from quick probes
+  # (e = 0.92 at nu = 0.1, e = 0.5 up to 0.7, e = 0 above; 1 thread, this machine;
+  # nu = 0.79 measured in steady state, nu = 0.8 extrapolated)
   cost_nu: [0.1, 0.3, 0.6, 0.7, 0.75, 0.79, 0.8]
-  cost_us_per_grain_step: [0.27, 0.08, 0.14, 0.4, 5.2, 34.0, 48.0]
+  cost_us_per_grain_step: [0.27, 0.08, 0.14, 0.4, 5.2, 12.0, 20.0]
   runtime_factor: 3.0  # request 3x the expected time (doubled again on a retry)
   runtime_floor_min: 10
   mem_mb_base: 4000
