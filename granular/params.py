@@ -41,6 +41,7 @@ class RunParams:
     threads: int = 1
     skin: float = 0.2
     omega: float = 1.5
+    checkpoint_every: float = 5.0
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -93,6 +94,7 @@ class RunParams:
         check_range("threads", self.threads, 1, None)
         check_range("skin", self.skin, 0.0, 1.0, lo_open=True)
         check_range("omega", self.omega, 0.0, 2.0, lo_open=True, hi_open=True)
+        check_range("checkpoint_every", self.checkpoint_every, 0.0, None, lo_open=True)
         if self.n_steps() < 1:
             raise UserError(
                 f"dt = {self.dt:g} is longer than the run ({self.duration():g}); "

@@ -35,6 +35,7 @@ from granular.engine import (
     SI_UPD,
     Engine,
 )
+from granular.errors import UserError
 from granular.packing import box_side, diameters, initial_velocities, random_packing
 from granular.params import MAX_STEP_DISPLACEMENT, RunParams, load_scene
 from granular.tables import TableWriter, file_metadata
@@ -94,8 +95,53 @@ def _write_json_atomic(path: Path, obj: dict) -> None:
     os.replace(tmp, path)
 
 
-def simulate(p: RunParams, out_dir, log=sys.stderr, engine_options=None) -> dict:
+CHECKPOINT = "checkpoint.npz"
+PARTS = ".parts"
+TABLES = ("series", "contacts", "grains")
+_ENGINE_ARRAYS = ("x", "y", "vx", "vy", "pi", "pj", "pairP", "disp", "since")
+
+
+def _save_checkpoint(path: Path, eng: Engine, state: dict) -> None:
+    """Engine arrays and loop bookkeeping, written atomically (tmp + rename)."""
+    tmp = path.with_name(path.name + ".tmp.npz")
+    arrays = {k: getattr(eng, k) for k in _ENGINE_ARRAYS}
+    np.savez(tmp, step=eng.step, state=json.dumps(state, default=float), **arrays)
+    os.replace(tmp, path)
+
+
+def _load_checkpoint(path: Path, eng: Engine) -> dict:
+    with np.load(path) as z:
+        for k in _ENGINE_ARRAYS:
+            setattr(eng, k, np.ascontiguousarray(z[k]))
+        eng.step = int(z["step"])
+        return json.loads(str(z["state"]))
+
+
+def _merge_segments(parts: Path, out: Path, nseg: int, meta) -> None:
+    """Concatenate the segment files of each table into its final file (atomic)."""
+    import pyarrow.parquet as pq
+
+    for name in TABLES:
+        with TableWriter(out / f"{name}.parquet", name, meta) as w:
+            for k in range(nseg):
+                t = pq.read_table(parts / f"{name}.{k:05d}.parquet")
+                w.append({c: t.column(c).to_numpy(zero_copy_only=False) for c in t.column_names})
+
+
+def _resume_key(params: dict) -> dict:
+    """Parameters that must match for a checkpoint to be continued (not the thread count)."""
+    return {k: v for k, v in params.items() if k not in ("threads", "checkpoint_every")}
+
+
+def simulate(p: RunParams, out_dir, log=sys.stderr, engine_options=None, resume=False) -> dict:
     """Run one cell and write its tables into ``out_dir``. Returns the run.json dict.
+
+    Rows are written in segments (``out_dir/.parts``), one per ``p.checkpoint_every`` time
+    units, each followed by a checkpoint of the full engine state. With ``resume`` a run
+    killed at any point continues from its last checkpoint; since the chunking of the step
+    loop depends on the step index only, the finished tables equal those of an uninterrupted
+    run bit for bit (one thread). The final tables and then ``run.json`` appear only at the
+    end; the segments and the checkpoint are then removed.
 
     ``engine_options`` (dict) passes ``by_cluster``/``warm_start`` to the engine
     (benchmarks only).
@@ -114,6 +160,7 @@ def simulate(p: RunParams, out_dir, log=sys.stderr, engine_options=None) -> dict
     nsteps = p.n_steps()
     t_steps = p.transient_steps() if p.mode != "scene" else 0
     stride = p.sample_stride()
+    seg_steps = max(1, int(round(p.checkpoint_every / p.dt)))
     warnings = []
     cscale = np.sqrt(np.max((st["vx"] - gd * (st["y"] - 0.5 * L)) ** 2 + st["vy"] ** 2))
     step_disp = p.dt * (cscale + gd * d.max())
@@ -131,75 +178,120 @@ def simulate(p: RunParams, out_dir, log=sys.stderr, engine_options=None) -> dict
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     (out / "run.json").unlink(missing_ok=True)  # an old run.json would mark stale tables complete
+    parts = out / PARTS
+    ckpt = out / CHECKPOINT
     params = p.to_dict()
     meta_params = dict(params, box=L, mass_mean=float(m.mean()), mode=p.mode,
                        transient_steps=t_steps, granular_version=__version__)  # fmt: skip
+    meta_params.pop("threads")
+    meta_params.pop("checkpoint_every")
     meta = file_metadata(meta_params, p.threads)
     ids = np.arange(n, dtype=np.int32)
 
-    stats = {"iter_sum": 0, "iter_max": 0, "unconverged": 0, "max_overlap": 0.0, "updates": 0}
-    sampled = 0
-    thermostat = {"rescales": 0, "max_change": 0.0}
-    wall0 = time.perf_counter()
-    next_report = 0.1
-    with (
-        TableWriter(out / "series.parquet", "series", meta) as w_series,
-        TableWriter(out / "contacts.parquet", "contacts", meta) as w_contacts,
-        TableWriter(out / "grains.parquet", "grains", meta) as w_grains,
-    ):
+    loop = {
+        "segment": 0,
+        "iter_sum": 0,
+        "iter_max": 0,
+        "unconverged": 0,
+        "max_overlap": 0.0,
+        "updates": 0,
+        "sampled": 0,
+        "rescales": 0,
+        "max_change": 0.0,
+        "wall": 0.0,
+        "params": _resume_key(params),
+    }
+    resumed_from = None
+    if resume and ckpt.exists():
+        saved = _load_checkpoint(ckpt, eng)
+        if saved["params"] != loop["params"]:
+            raise UserError(
+                f"the checkpoint in {str(out)!r} is of a run with other parameters; "
+                "remove it or run without --resume"
+            )
+        loop = saved
+        resumed_from = eng.step
+        print(f"granular simulate: resuming at step {eng.step} of {nsteps}", file=log)
+    else:
+        ckpt.unlink(missing_ok=True)
+        if parts.exists():
+            for f in parts.iterdir():
+                f.unlink()
+    parts.mkdir(exist_ok=True)
+    for f in parts.iterdir():  # segments past the checkpoint were not finished
+        if f.suffix == ".part" or int(f.name.split(".")[1]) >= loop["segment"]:
+            f.unlink()
 
-        def sample_grains(step):
-            w_grains.append({"step": np.full(n, step, dtype=np.int64), "i": ids,
-                             "x": eng.x.copy(), "y": eng.y.copy(), "vx": eng.vx.copy(),
-                             "vy": eng.vy.copy(), "d": d, "m": m})  # fmt: skip
+    next_report = (eng.step / nsteps) // 0.1 * 0.1 + 0.1
+    while eng.step < nsteps:
+        seg_end = min(nsteps, (eng.step // seg_steps + 1) * seg_steps)
+        k = loop["segment"]
+        wall0 = time.perf_counter()
+        with (
+            TableWriter(parts / f"series.{k:05d}.parquet", "series", meta) as w_series,
+            TableWriter(parts / f"contacts.{k:05d}.parquet", "contacts", meta) as w_contacts,
+            TableWriter(parts / f"grains.{k:05d}.parquet", "grains", meta) as w_grains,
+        ):
 
-        s = 0
-        while s < nsteps:
-            is_sample = s >= t_steps and (s - t_steps) % stride == 0
-            if is_sample:
-                length = min(stride, nsteps - s)
-            else:
-                nxt = t_steps if s < t_steps else s + stride - (s - t_steps) % stride
-                length = min(nxt - s, nsteps - s, CHUNK_MAX)
-            length = min(length, CHUNK_MAX)
-            if is_sample:
-                sample_grains(s)
-            ser_f, ser_i, smp = eng.run(length, sample_first=is_sample)
-            if not np.all(np.isfinite(ser_f)) or not (
-                np.all(np.isfinite(eng.x)) and np.all(np.isfinite(eng.vx))
-            ):
-                bad = np.nonzero(~np.all(np.isfinite(ser_f), axis=1))[0]
-                at = s + (int(bad[0]) if bad.size else length - 1)
-                raise SimulationError(f"non-finite state at step {at} (t = {at * p.dt:g})")
-            w_series.append(_series_columns(s, ser_f, ser_i, gd))
-            if p.mode == "equilibrium":
-                f = eng.rescale_temperature(p.T0)
-                thermostat["rescales"] += 1
-                thermostat["max_change"] = max(thermostat["max_change"], abs(f * f - 1.0))
-            if smp is not None:
-                k = smp["i"].shape[0]
-                w_contacts.append({
-                    "step": np.full(k, s, dtype=np.int64), "i": smp["i"], "j": smp["j"],
-                    "nx": smp["nx"], "ny": smp["ny"], "dist": smp["dist"],
-                    "impulse": smp["impulse"], "force": smp["impulse"] / p.dt,
-                    "un_pre": smp["un_pre"], "un_post": smp["un_post"], "f_bc": smp["f_bc"],
-                    "persistent": smp["persistent"], "image": smp["image"],
-                })  # fmt: skip
-                sampled += 1
-            stats["iter_sum"] += int(ser_i[:, SI_ITER].sum())
-            stats["iter_max"] = max(stats["iter_max"], int(ser_i[:, SI_ITER].max()))
-            stats["unconverged"] += int((ser_i[:, SI_CONV] == 0).sum())
-            stats["max_overlap"] = max(stats["max_overlap"], float(ser_f[:, SF_OVL].max()))
-            stats["updates"] += int(ser_i[:, SI_UPD].sum())
-            s += length
-            if s / nsteps >= next_report:
-                print(f"granular simulate: {100 * s / nsteps:.0f}% ({s}/{nsteps} steps, "
-                      f"{time.perf_counter() - wall0:.1f} s)", file=log)  # fmt: skip
-                while s / nsteps >= next_report:
-                    next_report += 0.1
-        # the final state, so that a run can be continued from the grains table
-        sample_grains(nsteps)
-    wall = time.perf_counter() - wall0
+            def sample_grains(step):
+                w_grains.append({"step": np.full(n, step, dtype=np.int64), "i": ids,
+                                 "x": eng.x.copy(), "y": eng.y.copy(), "vx": eng.vx.copy(),
+                                 "vy": eng.vy.copy(), "d": d, "m": m})  # fmt: skip
+
+            while eng.step < seg_end:
+                s = eng.step
+                is_sample = s >= t_steps and (s - t_steps) % stride == 0
+                if is_sample:
+                    length = stride
+                else:
+                    nxt = t_steps if s < t_steps else s + stride - (s - t_steps) % stride
+                    length = nxt - s
+                length = min(length, CHUNK_MAX, seg_end - s)
+                if is_sample:
+                    sample_grains(s)
+                ser_f, ser_i, smp = eng.run(length, sample_first=is_sample)
+                if not np.all(np.isfinite(ser_f)) or not (
+                    np.all(np.isfinite(eng.x)) and np.all(np.isfinite(eng.vx))
+                ):
+                    bad = np.nonzero(~np.all(np.isfinite(ser_f), axis=1))[0]
+                    at = s + (int(bad[0]) if bad.size else length - 1)
+                    raise SimulationError(
+                        f"non-finite state at step {at} (t = {at * p.dt:g}); the last "
+                        f"checkpoint ({str(ckpt)!r}) is kept"
+                    )
+                w_series.append(_series_columns(s, ser_f, ser_i, gd))
+                if p.mode == "equilibrium":
+                    f = eng.rescale_temperature(p.T0)
+                    loop["rescales"] += 1
+                    loop["max_change"] = max(loop["max_change"], abs(f * f - 1.0))
+                if smp is not None:
+                    kk = smp["i"].shape[0]
+                    w_contacts.append({
+                        "step": np.full(kk, s, dtype=np.int64), "i": smp["i"], "j": smp["j"],
+                        "nx": smp["nx"], "ny": smp["ny"], "dist": smp["dist"],
+                        "impulse": smp["impulse"], "force": smp["impulse"] / p.dt,
+                        "un_pre": smp["un_pre"], "un_post": smp["un_post"],
+                        "f_bc": smp["f_bc"], "persistent": smp["persistent"],
+                        "image": smp["image"],
+                    })  # fmt: skip
+                    loop["sampled"] += 1
+                loop["iter_sum"] += int(ser_i[:, SI_ITER].sum())
+                loop["iter_max"] = max(loop["iter_max"], int(ser_i[:, SI_ITER].max()))
+                loop["unconverged"] += int((ser_i[:, SI_CONV] == 0).sum())
+                loop["max_overlap"] = max(loop["max_overlap"], float(ser_f[:, SF_OVL].max()))
+                loop["updates"] += int(ser_i[:, SI_UPD].sum())
+                if eng.step / nsteps >= next_report:
+                    print(f"granular simulate: {100 * eng.step / nsteps:.0f}% "
+                          f"({eng.step}/{nsteps} steps)", file=log)  # fmt: skip
+                    while eng.step / nsteps >= next_report:
+                        next_report += 0.1
+            if eng.step == nsteps:  # the final state, so a run can be continued from it
+                sample_grains(nsteps)
+        loop["segment"] = k + 1
+        loop["wall"] += time.perf_counter() - wall0
+        _save_checkpoint(ckpt, eng, loop)
+
+    _merge_segments(parts, out, loop["segment"], meta)
 
     run = {
         "granular_version": __version__,
@@ -213,26 +305,31 @@ def simulate(p: RunParams, out_dir, log=sys.stderr, engine_options=None) -> dict
         "steps": nsteps,
         "transient_steps": t_steps,
         "sample_stride": stride,
-        "sampled_steps": sampled,
-        "wall_s": wall,
+        "sampled_steps": loop["sampled"],
+        "wall_s": loop["wall"],
         "threads": int(p.threads),
+        "resumed_from_step": resumed_from,
         "solver": {
-            "iterations_mean": stats["iter_sum"] / max(nsteps, 1),
-            "iterations_max": stats["iter_max"],
-            "unconverged_steps": stats["unconverged"],
-            "max_overlap": stats["max_overlap"],
-            "contact_updates": stats["updates"],
+            "iterations_mean": loop["iter_sum"] / max(nsteps, 1),
+            "iterations_max": loop["iter_max"],
+            "unconverged_steps": loop["unconverged"],
+            "max_overlap": loop["max_overlap"],
+            "contact_updates": loop["updates"],
         },
         "engine": {"skin": p.skin, "omega": p.omega, **{k: bool(v) for k, v in opts.items()}},
         "warnings": warnings,
     }
     if p.mode == "equilibrium":
         # relative change of T removed at each rescale to T0 (see Engine.rescale_temperature)
-        run["thermostat"] = thermostat
-    if stats["unconverged"]:
-        print(f"granular simulate: warning: {stats['unconverged']} of {nsteps} steps hit "
+        run["thermostat"] = {"rescales": loop["rescales"], "max_change": loop["max_change"]}
+    if loop["unconverged"]:
+        print(f"granular simulate: warning: {loop['unconverged']} of {nsteps} steps hit "
               f"max_iter = {p.max_iter} before tol = {p.tol:g}", file=log)  # fmt: skip
     _write_json_atomic(out / "run.json", run)
+    ckpt.unlink(missing_ok=True)
+    for f in parts.iterdir():
+        f.unlink()
+    parts.rmdir()
     return run
 
 

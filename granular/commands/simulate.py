@@ -66,6 +66,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="over-relaxation of large clusters' Gauss-Seidel sweeps, (0, 2)",
     )
 
+    p.add_argument(
+        "--checkpoint-every",
+        type=float,
+        default=_D.checkpoint_every,
+        help="time between checkpoints (and table segments)",
+    )
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue a killed run from DIR's checkpoint (a fresh start if there is none)",
+    )
+
 
 def main(args) -> int:
     import os
@@ -103,7 +115,7 @@ def main(args) -> int:
     from granular.simulation import SimulationError, simulate
 
     try:
-        run = simulate(params, args.out)
+        run = simulate(params, args.out, resume=args.resume)
     except SimulationError as exc:
         print(f"granular simulate: error: {exc}", file=sys.stderr)
         return 3

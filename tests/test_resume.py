@@ -1,0 +1,71 @@
+"""Checkpoints: a run killed with SIGKILL and resumed equals an uninterrupted run (issue 6)."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pyarrow.parquet as pq
+import pytest
+
+ARGS = ["simulate", "--e", "0.5", "--nu", "0.7", "--dt", "1e-3", "--n-grains", "300",
+        "--strain", "30", "--transient", "1", "--sample-every", "0.1",
+        "--checkpoint-every", "1", "--threads", "1", "--seed", "4"]  # fmt: skip
+
+
+def _cmd(out, *extra):
+    return [sys.executable, "-m", "granular", *ARGS, "--out", str(out), *extra]
+
+
+def _tables(out):
+    return {
+        name: pq.read_table(out / f"{name}.parquet") for name in ("series", "contacts", "grains")
+    }
+
+
+@pytest.mark.skipif(not hasattr(signal, "SIGKILL"), reason="needs SIGKILL")
+def test_sigkill_then_resume_equals_uninterrupted(tmp_path):
+    ref = tmp_path / "ref"
+    subprocess.run(_cmd(ref), check=True, capture_output=True, timeout=600)
+
+    out = tmp_path / "killed"
+    proc = subprocess.Popen(_cmd(out), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    ckpt = out / "checkpoint.npz"
+    deadline = time.time() + 300
+    while not ckpt.exists() and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.05)
+    time.sleep(0.05)  # into the next segment
+    assert proc.poll() is None, "the run finished before it could be killed"
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert not (out / "run.json").exists()  # a killed run never looks complete
+    assert not (out / "series.parquet").exists()
+
+    r = subprocess.run(_cmd(out, "--resume"), capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert "resuming at step" in r.stderr
+    run = json.loads((out / "run.json").read_text())
+    assert run["resumed_from_step"] > 0
+    a, b = _tables(ref), _tables(out)
+    for name in a:
+        assert a[name].equals(b[name]), name  # bit for bit, column by column
+    assert not (out / "checkpoint.npz").exists() and not (out / ".parts").exists()
+
+
+def test_resume_refuses_other_parameters(tmp_path):
+    out = tmp_path / "run"
+    proc = subprocess.Popen(_cmd(out), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    ckpt = out / "checkpoint.npz"
+    deadline = time.time() + 300
+    while not ckpt.exists() and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.05)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    cmd = _cmd(out, "--resume")
+    cmd[cmd.index("--seed") + 1] = "5"
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 2 and "other parameters" in r.stderr
