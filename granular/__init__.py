@@ -10,27 +10,29 @@ from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
 
-def _source_hash() -> str:
-    """Hash of the package's Python sources (what the compiled kernels are built from)."""
+def _kernel_hash() -> str:
+    """Hash of the package's modules that hold numba kernels (the compiled code's sources)."""
     h = hashlib.sha256()
     for f in sorted(Path(__file__).parent.rglob("*.py")):
-        h.update(f.name.encode())
-        h.update(f.read_bytes())
+        text = f.read_bytes()
+        if b"@njit" in text:
+            h.update(f.name.encode())
+            h.update(text)
     return h.hexdigest()[:16]
 
 
-SOURCE_HASH = _source_hash()
+KERNEL_HASH = _kernel_hash()
 
 # numba's on-disk cache is keyed on each function's own file only: a kernel that inlines a
 # function from an edited module would be loaded stale (wrong results or a crash). Keying the
-# cache directory on the hash of all sources makes every edit a clean rebuild.
+# cache directory on the hash of all kernel modules makes every kernel edit a clean rebuild.
 if "NUMBA_CACHE_DIR" not in os.environ:
     _base = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache"))
-    os.environ["NUMBA_CACHE_DIR"] = str(_base / "granular" / "numba" / SOURCE_HASH)
+    os.environ["NUMBA_CACHE_DIR"] = str(_base / "granular" / "numba" / KERNEL_HASH)
 
 try:
     __version__ = version("granular")
 except PackageNotFoundError:  # running from a source tree that was not installed
     __version__ = "0.0.0+unknown"
 
-__all__ = ["__version__", "SOURCE_HASH"]
+__all__ = ["__version__", "KERNEL_HASH"]

@@ -41,6 +41,8 @@ from granular.params import MAX_STEP_DISPLACEMENT, RunParams, load_scene
 from granular.tables import TableWriter, file_metadata
 
 CHUNK_MAX = 2000  # longest compiled chunk between returns to Python (progress, checks)
+# this many consecutive steps without a converged solve stop the run
+STALL_STEPS = 100
 
 
 class SimulationError(Exception):
@@ -223,6 +225,7 @@ def simulate(p: RunParams, out_dir, log=sys.stderr, engine_options=None, resume=
             f.unlink()
 
     next_report = (eng.step / nsteps) // 0.1 * 0.1 + 0.1
+    stall = 0  # consecutive unconverged steps
     while eng.step < nsteps:
         seg_end = min(nsteps, (eng.step // seg_steps + 1) * seg_steps)
         k = loop["segment"]
@@ -258,6 +261,15 @@ def simulate(p: RunParams, out_dir, log=sys.stderr, engine_options=None, resume=
                     raise SimulationError(
                         f"non-finite state at step {at} (t = {at * p.dt:g}); the last "
                         f"checkpoint ({str(ckpt)!r}) is kept"
+                    )
+                conv = ser_i[:, SI_CONV]
+                stall = stall + length if not conv.any() else length - 1 - np.flatnonzero(conv)[-1]
+                if stall >= STALL_STEPS:
+                    raise SimulationError(
+                        f"the solver stopped converging: steps {eng.step - stall} to "
+                        f"{eng.step - 1} all hit "
+                        f"max_iter = {p.max_iter} before tol = {p.tol:g} (raise --max-iter or "
+                        f"--tol); the last checkpoint ({str(ckpt)!r}) is kept"
                     )
                 w_series.append(_series_columns(s, ser_f, ser_i, gd))
                 if p.mode == "equilibrium":

@@ -1,0 +1,64 @@
+"""A run that fails stops with a message naming the step, keeps its last checkpoint, and
+writes no table (issue 6); a too-large dt is flagged in run.json."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from granular import simulation
+from granular.engine import Engine
+from granular.params import RunParams
+from granular.simulation import SimulationError, simulate
+
+DEVNULL = open("/dev/null", "w")  # noqa: SIM115
+
+
+def _params(**kw):
+    base = dict(e=0.5, nu=0.6, dt=2e-3, n_grains=100, strain=4.0, transient=1.0,
+                sample_every=0.1, checkpoint_every=1.0)  # fmt: skip
+    base.update(kw)
+    return RunParams(**base)
+
+
+def test_nan_stops_the_run_names_the_step_keeps_checkpoint(tmp_path, monkeypatch):
+    real_run = Engine.run
+
+    def poisoned(self, nsteps, sample_first=False):
+        ser_f, ser_i, smp = real_run(self, nsteps, sample_first)
+        if self.step > 1200:  # inject a NaN into the solver's output of this chunk
+            ser_f[-1, 2] = np.nan
+        return ser_f, ser_i, smp
+
+    monkeypatch.setattr(Engine, "run", poisoned)
+    with pytest.raises(SimulationError, match=r"non-finite state at step \d+"):
+        simulate(_params(), tmp_path, log=DEVNULL)
+    assert (tmp_path / "checkpoint.npz").exists()
+    for name in ("series", "contacts", "grains"):
+        assert not (tmp_path / f"{name}.parquet").exists()
+    assert not (tmp_path / "run.json").exists()
+    assert not list((tmp_path / ".parts").glob("*.part"))
+
+
+def test_stalled_solver_stops_the_run(tmp_path, monkeypatch):
+    real_run = Engine.run
+
+    def stalled(self, nsteps, sample_first=False):
+        ser_f, ser_i, smp = real_run(self, nsteps, sample_first)
+        if self.step > 1000:
+            ser_i[:, simulation.SI_CONV] = 0
+        return ser_f, ser_i, smp
+
+    monkeypatch.setattr(Engine, "run", stalled)
+    with pytest.raises(SimulationError, match="stopped converging: steps"):
+        simulate(_params(), tmp_path, log=DEVNULL)
+    assert not (tmp_path / "run.json").exists()
+
+
+def test_large_dt_is_flagged(tmp_path):
+    """dt = 0.05 moves grains by more than 5 % of d per step: warned, and said in run.json."""
+    run = simulate(_params(dt=0.05, strain=2.0, transient=0.5), tmp_path, log=DEVNULL)
+    assert any("per step" in w for w in run["warnings"])
+    assert json.loads((tmp_path / "run.json").read_text())["warnings"] == run["warnings"]
