@@ -15,7 +15,7 @@ def _kernel_hash() -> str:
     h = hashlib.sha256()
     for f in sorted(Path(__file__).parent.rglob("*.py")):
         text = f.read_bytes()
-        if b"@njit" in text:
+        if b"njit(" in text:
             h.update(f.name.encode())
             h.update(text)
     return h.hexdigest()[:16]
