@@ -42,6 +42,8 @@ class RunParams:
     skin: float = 0.2
     omega: float = 1.5
     checkpoint_every: float = 5.0
+    target_error: float | None = None
+    min_strain: float = 5.0
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -95,6 +97,11 @@ class RunParams:
         check_range("skin", self.skin, 0.0, 1.0, lo_open=True)
         check_range("omega", self.omega, 0.0, 2.0, lo_open=True, hi_open=True)
         check_range("checkpoint_every", self.checkpoint_every, 0.0, None, lo_open=True)
+        if self.target_error is not None:
+            if self.mode != "shear":
+                raise UserError("--target-error applies to sheared runs only (p_s and s_s)")
+            check_range("target_error", self.target_error, 0.0, 1.0, lo_open=True, hi_open=True)
+            check_range("min_strain", self.min_strain, 0.0, self.strain - self.transient)
         if self.n_steps() < 1:
             raise UserError(
                 f"dt = {self.dt:g} is longer than the run ({self.duration():g}); "

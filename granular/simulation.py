@@ -24,6 +24,7 @@ from granular.engine import (
     SF_DISS,
     SF_OVL,
     SF_RES,
+    SF_S,
     SF_T,
     SF_TEMP,
     SI_CAND,
@@ -130,6 +131,30 @@ def _merge_segments(parts: Path, out: Path, nseg: int, meta) -> None:
                 w.append({c: t.column(c).to_numpy(zero_copy_only=False) for c in t.column_names})
 
 
+def _relative_errors(p_s, s_s) -> tuple[float, float, bool]:
+    """Block-averaged relative standard errors of p_s and s_s, and whether either is limited
+    (series too short for its block length: the error would be an underestimate)."""
+    from granular.stats import block_average
+
+    rp = block_average(p_s)
+    rs = block_average(s_s)
+    return abs(rp.err / rp.mean), abs(rs.err / rs.mean), bool(rp.limited or rs.limited)
+
+
+def _steady_series(parts: Path, nseg: int, first_step: int):
+    """p_s and s_s per step from the finished segments (to resume an adaptive run)."""
+    import pyarrow.parquet as pq
+
+    cols = ["step", "sigma_s_xx", "sigma_s_yy", "sigma_s_xy"]
+    p_s, s_s = [], []
+    for k in range(nseg):
+        t = pq.read_table(parts / f"series.{k:05d}.parquet", columns=cols).to_pandas()
+        t = t[t.step >= first_step]
+        p_s.append(0.5 * (t.sigma_s_xx.to_numpy() + t.sigma_s_yy.to_numpy()))
+        s_s.append(-t.sigma_s_xy.to_numpy())
+    return p_s, s_s
+
+
 def _resume_key(params: dict) -> dict:
     """Parameters that must match for a checkpoint to be continued (not the thread count)."""
     return {k: v for k, v in params.items() if k not in ("threads", "checkpoint_every")}
@@ -224,6 +249,9 @@ def simulate(p: RunParams, out_dir, log=sys.stderr, engine_options=None, resume=
         if f.suffix == ".part" or int(f.name.split(".")[1]) >= loop["segment"]:
             f.unlink()
 
+    # adaptive stop (--target-error): per-step p_s and s_s of the steady state so far
+    p_hist, s_hist = _steady_series(parts, loop["segment"], t_steps) if p.target_error else ([], [])
+    stop = None
     next_report = (eng.step / nsteps) // 0.1 * 0.1 + 0.1
     stall = 0  # consecutive unconverged steps
     while eng.step < nsteps:
@@ -272,6 +300,10 @@ def simulate(p: RunParams, out_dir, log=sys.stderr, engine_options=None, resume=
                         f"--tol); the last checkpoint ({str(ckpt)!r}) is kept"
                     )
                 w_series.append(_series_columns(s, ser_f, ser_i, gd))
+                if p.target_error and eng.step > t_steps:
+                    keep = np.arange(s, eng.step) >= t_steps
+                    p_hist.append(0.5 * (ser_f[keep, SF_S] + ser_f[keep, SF_S + 1]))
+                    s_hist.append(-ser_f[keep, SF_S + 2])
                 if p.mode == "equilibrium":
                     f = eng.rescale_temperature(p.T0)
                     loop["rescales"] += 1
@@ -297,11 +329,21 @@ def simulate(p: RunParams, out_dir, log=sys.stderr, engine_options=None, resume=
                           f"({eng.step}/{nsteps} steps)", file=log)  # fmt: skip
                     while eng.step / nsteps >= next_report:
                         next_report += 0.1
-            if eng.step == nsteps:  # the final state, so a run can be continued from it
-                sample_grains(nsteps)
+            if p.target_error and (eng.step - t_steps) * p.dt * gd >= p.min_strain - 1e-9:
+                ep, es, limited = _relative_errors(np.concatenate(p_hist), np.concatenate(s_hist))
+                if ep < p.target_error and es < p.target_error and not limited:
+                    stop = {"target_error": p.target_error, "strain": eng.step * p.dt * gd,
+                            "rel_err_p_s": ep, "rel_err_s_s": es}  # fmt: skip
+            if eng.step == nsteps or stop:  # the final state, so a run can be continued
+                sample_grains(eng.step)
         loop["segment"] = k + 1
         loop["wall"] += time.perf_counter() - wall0
         _save_checkpoint(ckpt, eng, loop)
+        if stop:
+            print(f"granular simulate: target error {p.target_error:g} reached at strain "
+                  f"{stop['strain']:g} (p_s {stop['rel_err_p_s']:.2g}, "
+                  f"s_s {stop['rel_err_s_s']:.2g})", file=log)  # fmt: skip
+            break
 
     _merge_segments(parts, out, loop["segment"], meta)
 
@@ -314,15 +356,16 @@ def simulate(p: RunParams, out_dir, log=sys.stderr, engine_options=None, resume=
         "nu": nu_actual,
         "mass_mean": float(m.mean()),
         "diameter_mean": float(d.mean()),
-        "steps": nsteps,
+        "steps": eng.step,
         "transient_steps": t_steps,
+        "stopped_early": stop,
         "sample_stride": stride,
         "sampled_steps": loop["sampled"],
         "wall_s": loop["wall"],
         "threads": int(p.threads),
         "resumed_from_step": resumed_from,
         "solver": {
-            "iterations_mean": loop["iter_sum"] / max(nsteps, 1),
+            "iterations_mean": loop["iter_sum"] / max(eng.step, 1),
             "iterations_max": loop["iter_max"],
             "unconverged_steps": loop["unconverged"],
             "max_overlap": loop["max_overlap"],

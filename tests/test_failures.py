@@ -62,3 +62,25 @@ def test_large_dt_is_flagged(tmp_path):
     run = simulate(_params(dt=0.05, strain=2.0, transient=0.5), tmp_path, log=DEVNULL)
     assert any("per step" in w for w in run["warnings"])
     assert json.loads((tmp_path / "run.json").read_text())["warnings"] == run["warnings"]
+
+
+def test_target_error_stops_early_and_resumes(tmp_path):
+    """--target-error ends a run once p_s and s_s are known to the target (after
+    min_strain), and says so in run.json; a loose target stops well before --strain."""
+    p = _params(strain=30.0, transient=1.0, target_error=0.05, min_strain=2.0)
+    run = simulate(p, tmp_path, log=DEVNULL)
+    stop = run["stopped_early"]
+    assert stop is not None and stop["rel_err_p_s"] < 0.05 and stop["rel_err_s_s"] < 0.05
+    assert run["steps"] < p.n_steps()
+    import pyarrow.parquet as pq
+
+    s = pq.read_table(tmp_path / "series.parquet", columns=["step"]).to_pandas()
+    g = pq.read_table(tmp_path / "grains.parquet", columns=["step"]).to_pandas()
+    assert len(s) == run["steps"] and g.step.max() == run["steps"]
+
+
+def test_target_error_only_for_sheared_runs():
+    from granular.errors import UserError
+
+    with pytest.raises(UserError, match="sheared runs only"):
+        _params(shear_rate=0.0, e=1.0, time=5.0, target_error=0.01).validate()

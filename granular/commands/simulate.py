@@ -73,6 +73,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="time between checkpoints (and table segments)",
     )
     p.add_argument(
+        "--target-error",
+        type=float,
+        default=None,
+        help="stop once the relative standard errors of p_s and s_s are below this "
+        "(checked every --checkpoint-every; --strain is then the maximum)",
+    )
+    p.add_argument(
+        "--min-strain",
+        type=float,
+        default=_D.min_strain,
+        help="with --target-error: least strain averaged after the transient",
+    )
+    p.add_argument(
         "--resume",
         action="store_true",
         help="continue a killed run from DIR's checkpoint (a fresh start if there is none)",
