@@ -1,48 +1,62 @@
-# Cluster profile: the same workflow, unchanged, on SLURM.
-#   pip install snakemake-executor-plugin-slurm      (once; pyproject extra "slurm")
-#   snakemake --profile profiles/slurm
-#
-# Snakemake also reads the workflow profile profiles/default, and where both set a key the
-# workflow profile wins (cores: 2 = cores for the local rules; keep-going: false). To use
-# this profile alone, run `snakemake --workflow-profile profiles/slurm` instead; add
-# `--keep-going` to let independent cells finish when one fails.
-#
-# Resources come from the workflow itself: every simulation rule requests
-#   runtime  (minutes) = max(runtime_floor_min, runtime_factor * expected cost of the cell),
-#   mem_mb   = mem_mb_base + 0.01 * n_grains,
-#   cpus_per_task = the rule's threads (config key `threads`, or set-threads below),
-# with the expected cost from the cost model in config/config.yaml (section `resources`:
-# dense cells cost more per grain and step, and small dt means more steps).
-# collect, the speed-vs-error table and the figures are `localrules` (they run on the
-# submitting node; they only read small tables).
-#
-# Site-specific settings do NOT belong here. Put partition and account in your own
-# profile (~/.config/snakemake/<name>/config.yaml) or on the command line, e.g.
-#   snakemake --profile profiles/slurm \
+# Cluster profile: the same workflow, unchanged, on SLURM (docs/cluster.md).
+#   pip install -e ".[slurm]"        (once: snakemake-executor-plugin-slurm)
+#   snakemake --workflow-profile profiles/slurm \
 #       --default-resources slurm_partition=<partition> slurm_account=<account>
-# or uncomment and edit the lines below in a private copy of this file.
+#
+# Use it as the WORKFLOW profile (--workflow-profile), which replaces profiles/default.
+# `snakemake --profile profiles/slurm` also reads profiles/default, and that one wins where
+# both set a key: its `cores: 2` then caps the whole cluster run at 2 cores (for a remote
+# executor --cores is the total of the jobs' cpus in flight, not the local cores), and its
+# `keep-going: false` applies. With --profile, add `--workflow-profile none` (or --cores).
+#
+# Resources come from the workflow itself (workflow/rules/common.smk), per job:
+#   simulate, equilibrate, simulate_sweep (one SLURM job each):
+#     runtime [min] = max(resources.runtime_floor_min,
+#                         resources.runtime_factor * strain/dt * n_grains * cost(nu)),
+#       cost(nu) = resources.cost_us_per_grain_step against resources.cost_nu, piecewise
+#       linear (near-jamming cells cost ~50x dilute ones); the sweep scales it up at small
+#       tol; equilibrate and simulate_sweep multiply it by the attempt number (a retry after
+#       a time-out asks for twice as long);
+#     mem_mb = resources.mem_mb_base + 0.01 * n_grains;
+#     cpus_per_task = the rule's threads (config `threads`; set-threads below wins).
+#   reduce, reduce_equilibrium, reduce_sweep (one SLURM job each): 30 min, the same mem_mb,
+#     1 cpu.
+#   collect, speed_vs_error_table, figure_* are `localrules` (workflow/Snakefile): they run
+#     on the submitting node, on at most `local-cores` cores, and only read small tables.
+# The numbers are in config/config.yaml (section `resources`); override them per rule below
+# (set-resources) after a first run, from results/benchmarks/.
+#
+# Site settings do NOT belong here. Give partition and account on the command line (above),
+# or in your own profile, e.g. ~/.config/snakemake/mycluster/config.yaml:
+#     executor: slurm
+#     default-resources:
+#       slurm_partition: "<partition>"
+#       slurm_account: "<account>"
+#     # slurm-no-account: true          # clusters without accounts
+#     # slurm-status-command: squeue    # clusters without slurmdbd (sacct unavailable)
+# and run `snakemake --profile mycluster --workflow-profile profiles/slurm`; keys of this
+# workflow profile win over yours, so leave out of yours what is set here.
 
 executor: slurm
-jobs: 100                  # jobs queued or running at once
+jobs: 100                  # SLURM jobs queued or running at once
+local-cores: 2             # cores for the local rules on the submitting node
 latency-wait: 60           # shared file systems are slow to show a finished job's files
-rerun-incomplete: true
+rerun-incomplete: true     # a job killed mid-way (outputs flagged incomplete) is redone
 printshellcmds: true
-retries: 1                 # a job killed at its time limit is retried once ...
+show-failed-logs: true
+retries: 1                 # a failed job (e.g. killed at its time limit) is retried once
 default-resources:
-  # ... with twice the runtime on the retry (`attempt` is 1, then 2)
+  # only for rules that set no runtime/mem_mb of their own (none of the submitted ones)
   runtime: "attempt * 60"
   mem_mb: 2000
-  disk_mb: 2000
-  # slurm_partition: "<your partition>"
-  # slurm_account: "<your account>"
 set-resources:
   # per-rule overrides of the workflow's requests (minutes / MB), e.g. after a benchmark:
   # simulate:
   #   runtime: 240
-  reduce:
-    mem_mb: 4000
+  #   mem_mb: 2000
 set-threads:
-  # numba threads per simulation on a cluster node (overrides config `threads`)
+  # numba threads per simulation on a cluster node (overrides config `threads`; the job's
+  # cpus_per_task follows). One thread: the engine is deterministic single-threaded.
   simulate: 1
   simulate_sweep: 1
   equilibrate: 1
