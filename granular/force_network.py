@@ -37,6 +37,10 @@ def _pow(r, L):
     return (abs(r) ** L) * math.cos(math.pi * L)
 
 
+# the binomial series converges only for |eps| < 1; keep it to the neighbourhood of r = 1
+_SERIES_EPS = 0.05
+
+
 def _near_one(eps: float, L: float, nterms: int = 24) -> tuple[float, float]:
     """``S = ((1 + eps)^L - 1) / eps`` and ``dS/dr`` by the binomial series (real L).
 
@@ -66,7 +70,7 @@ def geometric_sum(r: float, L: float) -> float:
     if L <= 0.0 or r == 0.0:
         return 0.0
     eps = r - 1.0  # exact for r in [0.5, 2]
-    if abs(L * eps) < _SERIES:
+    if abs(eps) < _SERIES_EPS and abs(L * eps) < _SERIES:
         return r * _near_one(eps, L)[0]
     if r > 0.0:
         return r * math.expm1(L * math.log1p(eps)) / eps
@@ -81,7 +85,7 @@ def weighted_geometric_sum(r: float, L: float) -> float:
     if L <= 0.0 or r == 0.0:
         return 0.0
     eps = r - 1.0
-    if abs(L * eps) < _SERIES:
+    if abs(eps) < _SERIES_EPS and abs(L * eps) < _SERIES:
         s, ds = _near_one(eps, L)
         return r * (s + r * ds)
     rl = _pow(r, L)

@@ -486,7 +486,9 @@ def _equilibrium_inputs(eqdir, nu):
         v = eq.get(k)
         return math.nan if v is None else float(v)
 
-    return {k: num(k) for k in ("chi", "chi_err", "xi_el_corr", "xi_el_corr_err", "C_v", "C_v_err")}
+    out = {k: num(k) for k in ("chi", "chi_err", "xi_el_corr", "xi_el_corr_err", "C_v", "C_v_err")}
+    out["n_grains"] = eq.get("n_grains")
+    return out
 
 
 def _rhs_estimates(sampled, obs, xi_el, xi_el_err, warnings):
@@ -712,6 +714,16 @@ def reduce_cell(directory, equilibrium=None) -> tuple[dict, dict]:
     first = int(run["transient_steps"])
     series = read_series(tables["series"], paths["series"], first)
     warnings: list[str] = []
+    if (
+        eq is not None
+        and eq["n_grains"] is not None
+        and int(eq["n_grains"]) != int(run["n_grains"])
+    ):
+        # C(r) is integrated up to L/2: different N, different windows and noise floors
+        warnings.append(
+            f"equilibrium run has N = {eq['n_grains']}, the cell N = {run['n_grains']}: "
+            "xi_ratio_corr compares correlation lengths over different windows"
+        )
     sampled = _sampled_sums(tables, paths, run, series, warnings)
     obs: dict = {}
     dists: dict = {}

@@ -97,3 +97,19 @@ def test_negative_base_real_continuation():
     want = q * (1 - (0.5**L) * math.cos(math.pi * L)) / (1 - q)
     assert fn.geometric_sum(q, L) == pytest.approx(want)
     assert math.isfinite(fn.rhs_s(0.8, -0.3, 2.0, 0.3, 0.2, 2.3))
+
+
+@pytest.mark.parametrize("r", [0.01, 0.1, 0.5, -0.5, 0.97])
+@pytest.mark.parametrize("L", [0.02, 0.09, 0.5, 2.5])
+def test_real_L_sums_match_closed_forms_at_small_L(r, L):
+    """The dilute end of the collapse (z -> 1, L << 1): the real-L continuation equals the
+    closed form r (1 - r^L) / (1 - r) (real part for r < 0) and its derivative form."""
+    import cmath
+
+    from granular.force_network import geometric_sum, weighted_geometric_sum
+
+    rl = cmath.exp(L * cmath.log(complex(r)))
+    g = (r * (1 - rl) / (1 - r)).real
+    k = (r * (1 - (L + 1) * rl + L * rl * r) / (1 - r) ** 2).real
+    assert geometric_sum(r, L) == pytest.approx(g, rel=1e-9, abs=1e-14)
+    assert weighted_geometric_sum(r, L) == pytest.approx(k, rel=1e-7, abs=1e-12)
