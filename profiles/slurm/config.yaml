@@ -4,10 +4,9 @@
 #       --default-resources slurm_partition=<partition> slurm_account=<account>
 #
 # Use it as the WORKFLOW profile (--workflow-profile), which replaces profiles/default.
-# `snakemake --profile profiles/slurm` also reads profiles/default, and that one wins where
-# both set a key: its `cores: 2` then caps the whole cluster run at 2 cores (for a remote
-# executor --cores is the total of the jobs' cpus in flight, not the local cores), and its
-# `keep-going: false` applies. With --profile, add `--workflow-profile none` (or --cores).
+# `snakemake --profile profiles/slurm` works too: profiles/default is then read as well and
+# wins where both set a key (its `cores: 2` does not limit the cluster jobs: with a remote
+# executor Snakemake caps the jobs in flight at `jobs`, and local rules at `local-cores`).
 #
 # Resources come from the workflow itself (workflow/rules/common.smk), per job:
 #   simulate, equilibrate, simulate_sweep (one SLURM job each):
@@ -23,8 +22,8 @@
 #     1 cpu.
 #   collect, speed_vs_error_table, figure_* are `localrules` (workflow/Snakefile): they run
 #     on the submitting node, on at most `local-cores` cores, and only read small tables.
-# The numbers are in config/config.yaml (section `resources`); override them per rule below
-# (set-resources) after a first run, from results/benchmarks/.
+# The numbers are in config/config.yaml (section `resources`); override them per rule with
+# set-resources (see below) after a first run, from results/benchmarks/.
 #
 # Site settings do NOT belong here. Give partition and account on the command line (above),
 # or in your own profile, e.g. ~/.config/snakemake/mycluster/config.yaml:
@@ -35,7 +34,8 @@
 #     # slurm-no-account: true          # clusters without accounts
 #     # slurm-status-command: squeue    # clusters without slurmdbd (sacct unavailable)
 # and run `snakemake --profile mycluster --workflow-profile profiles/slurm`; keys of this
-# workflow profile win over yours, so leave out of yours what is set here.
+# workflow profile win over yours, so leave out of yours what is set here (it sets no
+# default-resources or set-resources, so yours are kept).
 
 executor: slurm
 jobs: 100                  # SLURM jobs queued or running at once
@@ -45,15 +45,14 @@ rerun-incomplete: true     # a job killed mid-way (outputs flagged incomplete) i
 printshellcmds: true
 show-failed-logs: true
 retries: 1                 # a failed job (e.g. killed at its time limit) is retried once
-default-resources:
-  # only for rules that set no runtime/mem_mb of their own (none of the submitted ones)
-  runtime: "attempt * 60"
-  mem_mb: 2000
-set-resources:
-  # per-rule overrides of the workflow's requests (minutes / MB), e.g. after a benchmark:
-  # simulate:
-  #   runtime: 240
-  #   mem_mb: 2000
+# No default-resources here: every submitted rule sets runtime and mem_mb itself, and a
+# workflow profile's `default-resources` would replace a site profile's whole list
+# (partition, account). Per-rule overrides of the workflow's requests (minutes / MB), e.g.
+# after a first run (results/benchmarks/), go in your own profile or on the command line:
+#   set-resources:
+#     simulate:
+#       runtime: 240
+#       mem_mb: 2000
 set-threads:
   # numba threads per simulation on a cluster node (overrides config `threads`; the job's
   # cpus_per_task follows). One thread: the engine is deterministic single-threaded.
