@@ -36,7 +36,6 @@ from granular.engine import (
     SI_UPD,
     Engine,
 )
-from granular.errors import UserError
 from granular.packing import box_side, diameters, initial_velocities, random_packing
 from granular.params import MAX_STEP_DISPLACEMENT, RunParams, load_scene
 from granular.tables import TableWriter, file_metadata
@@ -229,17 +228,20 @@ def simulate(p: RunParams, out_dir, log=sys.stderr, engine_options=None, resume=
         "params": _resume_key(params),
     }
     resumed_from = None
-    if resume and ckpt.exists():
-        saved = _load_checkpoint(ckpt, eng)
-        if saved["params"] != loop["params"]:
-            raise UserError(
-                f"the checkpoint in {str(out)!r} is of a run with other parameters; "
-                "remove it or run without --resume"
-            )
-        loop = saved
-        resumed_from = eng.step
-        print(f"granular simulate: resuming at step {eng.step} of {nsteps}", file=log)
-    else:
+    resume = resume and ckpt.exists()
+    if resume:
+        fresh = Engine(st["x"], st["y"], st["vx"], st["vy"], d, L, gd, p.dt, p.e, tol=p.tol,
+                       max_iter=p.max_iter, skin=p.skin, omega=p.omega, **opts)  # fmt: skip
+        saved = _load_checkpoint(ckpt, fresh)
+        resume = saved["params"] == loop["params"]
+        if resume:
+            eng, loop = fresh, saved
+            resumed_from = eng.step
+            print(f"granular simulate: resuming at step {eng.step} of {nsteps}", file=log)
+        else:  # e.g. a workflow rerun after a config change: the old run is stale
+            warnings.append("a checkpoint of a run with other parameters was discarded")
+            print(f"granular simulate: warning: {warnings[-1]}", file=log)
+    if not resume:
         ckpt.unlink(missing_ok=True)
         if parts.exists():
             for f in parts.iterdir():

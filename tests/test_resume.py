@@ -56,7 +56,9 @@ def test_sigkill_then_resume_equals_uninterrupted(tmp_path):
     assert not (out / "checkpoint.npz").exists() and not (out / ".parts").exists()
 
 
-def test_resume_refuses_other_parameters(tmp_path):
+def test_resume_with_other_parameters_starts_afresh(tmp_path):
+    """A workflow rerun after a config change passes --resume too: a checkpoint of other
+    parameters is discarded (and said so), never continued."""
     out = tmp_path / "run"
     proc = subprocess.Popen(_cmd(out), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     ckpt = out / "checkpoint.npz"
@@ -68,4 +70,6 @@ def test_resume_refuses_other_parameters(tmp_path):
     cmd = _cmd(out, "--resume")
     cmd[cmd.index("--seed") + 1] = "5"
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
-    assert r.returncode == 2 and "other parameters" in r.stderr
+    assert r.returncode == 0 and "other parameters was discarded" in r.stderr
+    run = json.loads((out / "run.json").read_text())
+    assert run["resumed_from_step"] is None and run["params"]["seed"] == 5

@@ -41,7 +41,7 @@ rule simulate:
         version=VERSION,
         src=SRC["simulate"],
     shell:
-        "NUMBA_NUM_THREADS={threads} granular simulate"
+        "NUMBA_NUM_THREADS={threads} granular simulate --resume"
         " --e {wildcards.e} --nu {wildcards.nu} --dt {wildcards.dt} --out {params.out}"
         " --n-grains {params.n_grains} --strain {params.strain}"
         " --transient {params.transient} --seed {params.seed}"
@@ -87,7 +87,7 @@ rule equilibrate:
         version=VERSION,
         src=SRC["simulate"],
     shell:
-        "NUMBA_NUM_THREADS={threads} granular simulate"
+        "NUMBA_NUM_THREADS={threads} granular simulate --resume"
         " --shear-rate 0 --e 1 --nu {wildcards.nu} --dt {params.dt} --time {params.time}"
         " --out {params.out} --n-grains {params.n_grains} --seed {params.seed}"
         " --polydispersity {params.poly} {params.extra} --threads {threads}"

@@ -40,7 +40,7 @@ rule simulate_sweep:
         version=VERSION,
         src=SRC["simulate"],
     shell:
-        "NUMBA_NUM_THREADS={threads} granular simulate"
+        "NUMBA_NUM_THREADS={threads} granular simulate --resume"
         " --e {wildcards.e} --nu {wildcards.nu} --dt {wildcards.dt} --tol {wildcards.tol}"
         " --out {params.out} --n-grains {params.n_grains} --strain {params.strain}"
         " --transient {params.transient} --seed {params.seed}"
