@@ -370,11 +370,20 @@ def _put(obs, key, value_err):
     obs[key + "_err"] = float(e)
 
 
-def _series_obs(series, obs):
+def _series_obs(series, obs, warnings=None):
     inv = stress.series_invariants(series)
+    limited = []
     for k in ("p_s", "s_s", "sxx_s", "p_bc", "s_bc", "sxx_bc", "p_kin", "s_kin"):
-        _put(obs, k, stats.mean_err(inv[k]))
+        r = stats.block_average(inv[k])
+        obs[k], obs[k + "_err"] = r.mean, r.err
+        if r.limited:
+            limited.append(k)
     _put(obs, "T", stats.mean_err(series["T"]))
+    if limited and warnings is not None:
+        warnings.append(
+            "standard errors of " + ", ".join(limited) + " are likely underestimates: the "
+            "blocking curve has no plateau (the run is short for its slowest fluctuations)"
+        )
     return inv
 
 
@@ -656,7 +665,7 @@ def _shear_obs(run, series, sampled, obs, dists, eq, warnings):
     p = run["params"]
     obs["strain"] = float(p.get("strain", math.nan) or math.nan)
     obs["strain_averaged"] = float(series["strain"][-1] - series["strain"][0])
-    inv = _series_obs(series, obs)
+    inv = _series_obs(series, obs, warnings)
     if eq is not None and math.isfinite(eq["chi"]):
         chi, chi_err, obs["chi_source"] = eq["chi"], eq["chi_err"], "equilibrium"
     else:

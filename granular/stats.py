@@ -33,6 +33,7 @@ import numpy as np
 WINDOW_C = 6.0  # Sokal window constant
 BLOCK_TAU_FACTOR = 10.0  # block length in units of tau_int
 MIN_BLOCKS = 20  # fewest blocks an error is computed from before it is flagged as limited
+CURVE_MIN_BLOCKS = 10  # fewest blocks of a blocking-curve point that may set the block length
 
 
 @dataclass(frozen=True)
@@ -89,18 +90,40 @@ def integrated_autocorr_time(x, c: float = WINDOW_C) -> float:
 
 
 def block_length(x, n_total: int | None = None) -> tuple[int, bool, float]:
-    """Block length for ``x``: ``ceil(BLOCK_TAU_FACTOR * tau_int)``, at most ``n / MIN_BLOCKS``.
+    """Block length for ``x``, and whether its error is ``limited`` (likely an underestimate).
 
-    Returns ``(b, limited, tau_int)``; ``limited`` is True when the cap applied.
+    ``b = max(ceil(BLOCK_TAU_FACTOR * tau_int), b_max)``, where ``b_max`` is the block size
+    ``2^k`` (at least ``CURVE_MIN_BLOCKS`` blocks) of the largest error on the blocking curve.
+    Why both: the Sokal window sees the fast decay of a per-step stress series and stops
+    early, missing a slow mode of small amplitude (sheared dense flows fluctuate over ~1 strain
+    unit; at (e, nu) = (0.5, 0.7) the tau-only error was 3x below the scatter of independent
+    runs). Taking the curve's maximum is conservative for a plateaued curve (a few per cent to
+    ~20 % high for AR(1), from the noise of the plateau). ``limited`` is True when the curve
+    is still rising (by more than twice its noise) at its last admissible size (no plateau:
+    the series is too short for its slowest correlations) or when the tau-based length
+    exceeds ``n / MIN_BLOCKS``.
+
+    Returns ``(b, limited, tau_int)``.
     """
     x = np.asarray(x, dtype=float)
     n = x.size if n_total is None else n_total
     tau = integrated_autocorr_time(x)
     want = max(1, math.ceil(BLOCK_TAU_FACTOR * tau))
     cap = max(1, n // MIN_BLOCKS)
-    if want > cap:
-        return cap, True, tau
-    return want, False, tau
+    limited = want > cap
+    want = min(want, cap)
+    sizes, errs = blocking_curve(x[: n if n_total is None else x.size])
+    ok = x.size // sizes >= CURVE_MIN_BLOCKS
+    if ok.sum() >= 2:
+        sizes, errs = sizes[ok], errs[ok]
+        k = int(np.argmax(errs))
+        if k == errs.size - 1:
+            nb = x.size // sizes[k]
+            noise = 1.0 / math.sqrt(2.0 * (nb - 1))  # relative noise of a block error
+            if errs[k] > errs[k - 1] * (1.0 + 2.0 * noise):
+                limited = True
+        want = max(want, int(sizes[k]))
+    return want, limited, tau
 
 
 def block_means(x, b: int) -> np.ndarray:
@@ -132,7 +155,7 @@ def block_average(x, block: int | None = None) -> BlockResult:
     if nb < 2:
         return BlockResult(mean, math.nan, b, nb, tau, True)
     err = float(bm.std(ddof=1) / math.sqrt(nb))
-    return BlockResult(mean, err, b, nb, tau, limited or nb < MIN_BLOCKS)
+    return BlockResult(mean, err, b, nb, tau, limited or nb < CURVE_MIN_BLOCKS)
 
 
 def mean_err(x) -> tuple[float, float]:

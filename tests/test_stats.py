@@ -20,7 +20,10 @@ def ar1(rng, a, n, sigma=1.0):
 def test_iid_error_is_sigma_over_sqrt_n():
     rng = np.random.default_rng(1)
     errs = [stats.block_average(rng.standard_normal(4000)).err for _ in range(50)]
-    assert np.mean(errs) == pytest.approx(1 / math.sqrt(4000), rel=0.08)
+    # conservative by design (the blocking curve's maximum, see stats.block_length): at most
+    # ~15 % above the exact 1/sqrt(n), never below it by more than the noise
+    ratio = np.mean(errs) * math.sqrt(4000)
+    assert 0.95 < ratio < 1.15
 
 
 def test_tau_int_of_ar1():
@@ -44,12 +47,35 @@ def test_ar1_block_error_matches_analytic_over_seeds():
     means, errs = np.array(means), np.array(errs)
     # the analytic formula itself describes the scatter of the means (checks the generator)
     assert means.std(ddof=1) == pytest.approx(analytic, rel=0.15)
-    # block error: unbiased up to the documented ~2 tau / b (~5 % in variance) underestimate
+    # block error: conservative by design (the maximum of the plateaued blocking curve is a
+    # few per cent to ~15 % high), never the tau-only underestimate
     ratio = errs.mean() / analytic
-    assert 0.93 < ratio < 1.02
+    assert 0.95 < ratio < 1.15
     # and honest coverage of the 2-sigma interval (expected ~95 %)
     cover = np.mean(np.abs(means) < 2 * errs)
     assert 0.90 < cover < 0.99
+
+
+def test_slow_mode_of_small_amplitude_is_not_missed():
+    """A fast AR(1) plus a slow one carrying 6 % of the variance but ~90 % of the variance of
+    the mean (like a sheared dense flow's stress): the Sokal-window tau alone misses the
+    slow mode; the blocking-curve length recovers the analytic error."""
+    n, a1, a2, s2 = 1 << 16, 0.5, 0.995, 0.25
+    # variance of the mean of a stationary AR(1) with marginal variance v: v (1 + a)/(1 - a)/n
+    analytic = math.sqrt((1 * (1 + a1) / (1 - a1) + s2**2 * (1 + a2) / (1 - a2)) / n)
+    rng = np.random.default_rng(11)
+    new, old, means = [], [], []
+    for _ in range(30):
+        x = ar1(rng, a1, n) + ar1(rng, a2, n, sigma=s2)
+        r = stats.block_average(x)
+        new.append(r.err)
+        means.append(r.mean)
+        b = math.ceil(stats.BLOCK_TAU_FACTOR * stats.integrated_autocorr_time(x))
+        bm = stats.block_means(x, b)
+        old.append(bm.std(ddof=1) / math.sqrt(bm.size))
+    assert np.std(means, ddof=1) == pytest.approx(analytic, rel=0.3)  # checks the generator
+    assert np.mean(old) / analytic < 0.75  # what the tau-only rule reported
+    assert 0.85 < np.mean(new) / analytic < 1.2
 
 
 def test_short_series_is_flagged_limited():
