@@ -50,8 +50,8 @@ speed_vs_error:        # issue 5: the sweep design is provisional
     - {e: 0.5, nu: 0.3}
     - {e: 0.5, nu: 0.7}
     - {e: 0.0, nu: 0.79}
-  dt: [0.004, 0.002, 0.001]
-  tol: [1.0e-3, 1.0e-4, 1.0e-5]
+  dt: [0.005, 0.0025, 0.001, 0.0005]       # four values over a decade
+  tol: [1.0e-2, 1.0e-3, 1.0e-4, 1.0e-5, 1.0e-6]  # five values over four decades
   design: cross        # every dt at the finest tol + every tol at the finest dt
   strain: 5.0          # total strain of a sweep run, transient included
   transient: 2.0

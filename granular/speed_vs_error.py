@@ -11,6 +11,13 @@ gives the relative error against the reference,
 where err_q_err is the statistical noise of the difference (an error below it is not
 resolved by the run lengths), and the cost as wall time per unit strain, wall_s / (steps dt
 gamma_dot) [s], the stepping's wall time from run.json over the total strain run.
+
+Richardson extrapolation (columns ``q_richardson``, ``q_richardson_err``, the same on every
+row of a cell): CD's time-stepping error is first order in dt (collisions resolved up to
+``|u_n| dt`` early), so from the two smallest dt at the finest tol,
+``q(0) ~ q(dt1) + (q(dt1) - q(dt2)) dt1 / (dt2 - dt1)``. It amplifies the statistical noise
+(by ~1.4-2.5x for dt2 = 2 dt1), so it is reported beside the finest run but the errors are
+taken against the finest run itself.
 """
 
 from __future__ import annotations
@@ -31,6 +38,7 @@ COLUMNS = [
 ]  # fmt: skip
 for _q in QUANTITIES:
     COLUMNS += [_q, f"{_q}_err", f"{_q}_ref", f"err_{_q}", f"err_{_q}_err"]
+    COLUMNS += [f"{_q}_richardson", f"{_q}_richardson_err"]
 COLUMNS.append("path")
 
 _PATH_KEYS = re.compile(r"(e|nu|dt|tol)=([-+0-9.eE]+)")
@@ -93,7 +101,7 @@ def speed_vs_error_table(dirs) -> pd.DataFrame:
     df = pd.DataFrame(rows)
     df["is_reference"] = False
     for q in QUANTITIES:
-        for c in (f"{q}_ref", f"err_{q}", f"err_{q}_err"):
+        for c in (f"{q}_ref", f"err_{q}", f"err_{q}_err", f"{q}_richardson", f"{q}_richardson_err"):
             df[c] = math.nan
     for _, idx in df.groupby(["e", "nu"]).groups.items():
         sub = df.loc[idx].sort_values(["dt", "tol"])
@@ -107,5 +115,14 @@ def speed_vs_error_table(dirs) -> pd.DataFrame:
             noise = (df.loc[idx, f"{q}_err"] ** 2 + qref_err**2) ** 0.5 / denom
             df.loc[idx, f"err_{q}_err"] = noise
             df.loc[ref, f"err_{q}_err"] = math.nan
+        dts = sub[sub.tol == sub.tol.min()].sort_values("dt")
+        if len(dts) >= 2:
+            r1, r2 = dts.iloc[0], dts.iloc[1]
+            a = r1["dt"] / (r2["dt"] - r1["dt"])
+            for q in QUANTITIES:
+                df.loc[idx, f"{q}_richardson"] = r1[q] + a * (r1[q] - r2[q])
+                df.loc[idx, f"{q}_richardson_err"] = math.hypot(
+                    (1 + a) * r1[f"{q}_err"], a * r2[f"{q}_err"]
+                )
     df = df.sort_values(["e", "nu", "dt", "tol"]).reset_index(drop=True)
     return df[COLUMNS]

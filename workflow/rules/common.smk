@@ -220,7 +220,8 @@ def runtime_min(minutes, attempt=1):
 def cell_runtime(wildcards, attempt):
     strain = SHEAR["strain"]  # total, transient included
     return runtime_min(
-        expected_minutes(wildcards.nu, wildcards.dt, strain, config["n_grains"]), attempt
+        expected_minutes(wildcards.nu, wildcards.dt, strain, config["n_grains"]),
+        attempt,
     )
 
 
