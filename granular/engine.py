@@ -36,6 +36,29 @@ N_SI = 8
 
 
 @njit(cache=True)
+def _candidate_arrays(cap):
+    """Work arrays of the candidate contacts (structure of arrays), ``cap`` entries each."""
+    return (
+        np.empty(cap, dtype=np.int64),  # Verlet pair index
+        np.empty(cap, dtype=np.int32),  # i
+        np.empty(cap, dtype=np.int32),  # j
+        np.empty(cap),  # nx
+        np.empty(cap),  # ny
+        np.empty(cap),  # dist
+        np.empty(cap),  # gap
+        np.empty(cap),  # u_n before the step
+        np.empty(cap, dtype=np.int8),  # Lees-Edwards image of j
+        np.empty(cap),  # reduced mass
+        np.empty(cap),  # constant part b of the velocity law
+        np.empty(cap),  # impulse
+        np.empty(cap),  # previous step's impulse
+        np.empty(cap, dtype=np.int64),  # solve order
+        np.empty(cap, dtype=np.int64),  # near (open) pairs
+        np.empty(cap),  # their u_n before the step
+    )
+
+
+@njit(cache=True)
 def run_steps(
     x, y, vx, vy, rad, m, inv_m, L, shear_rate, dt, e, step0, nsteps,
     pi, pj, pairP, disp, since, skin, tol, max_iter, by_cluster, warm_start, sample_first,
@@ -62,22 +85,8 @@ def run_steps(
     mtot = m.sum()
     parent = np.zeros(n, dtype=np.int64)
     cap = pi.shape[0] + 16
-    c_pair = np.empty(cap, dtype=np.int64)
-    c_i = np.empty(cap, dtype=np.int32)
-    c_j = np.empty(cap, dtype=np.int32)
-    c_nx = np.empty(cap)
-    c_ny = np.empty(cap)
-    c_dist = np.empty(cap)
-    c_gap = np.empty(cap)
-    c_un = np.empty(cap)
-    c_img = np.empty(cap, dtype=np.int8)
-    c_mu = np.empty(cap)
-    c_b = np.empty(cap)
-    c_P = np.empty(cap)
-    c_Pprev = np.empty(cap)
-    idx = np.empty(cap, dtype=np.int64)
-    near = np.empty(cap, dtype=np.int64)
-    near_un = np.empty(cap)
+    (c_pair, c_i, c_j, c_nx, c_ny, c_dist, c_gap, c_un, c_img, c_mu, c_b, c_P, c_Pprev, idx,
+     near, near_un) = _candidate_arrays(cap)  # fmt: skip
     s_i = np.empty(0, dtype=np.int32)
     s_j = np.empty(0, dtype=np.int32)
     s_nx = np.empty(0)
@@ -136,22 +145,8 @@ def run_steps(
             rebuilt = 1
             if pi.shape[0] + 16 > cap:
                 cap = 2 * pi.shape[0] + 16
-                c_pair = np.empty(cap, dtype=np.int64)
-                c_i = np.empty(cap, dtype=np.int32)
-                c_j = np.empty(cap, dtype=np.int32)
-                c_nx = np.empty(cap)
-                c_ny = np.empty(cap)
-                c_dist = np.empty(cap)
-                c_gap = np.empty(cap)
-                c_un = np.empty(cap)
-                c_img = np.empty(cap, dtype=np.int8)
-                c_mu = np.empty(cap)
-                c_b = np.empty(cap)
-                c_P = np.empty(cap)
-                c_Pprev = np.empty(cap)
-                idx = np.empty(cap, dtype=np.int64)
-                near = np.empty(cap, dtype=np.int64)
-                near_un = np.empty(cap)
+                (c_pair, c_i, c_j, c_nx, c_ny, c_dist, c_gap, c_un, c_img, c_mu, c_b, c_P,
+                 c_Pprev, idx, near, near_un) = _candidate_arrays(cap)  # fmt: skip
 
         nc, nn = find_candidates(
             x, y, vx, vy, rad, inv_m, pi, pj, pairP, L, delta, shear_rate, dt, e, eps_c,
