@@ -40,6 +40,27 @@ OVERLAP_RELAX = 0.1
 SOR_MIN_CLUSTER = 32
 
 
+@njit(inline="always", cache=True)
+def _record(
+    a, k, i, j, nx, ny, dist, g, un, img, mu, b, p_prev, p0,
+    c_pair, c_i, c_j, c_nx, c_ny, c_dist, c_gap, c_un, c_img, c_mu, c_b, c_P, c_Pprev,
+):  # fmt: skip
+    """Write candidate ``a`` (Verlet pair ``k``) into the structure-of-arrays."""
+    c_pair[a] = k
+    c_i[a] = i
+    c_j[a] = j
+    c_nx[a] = nx
+    c_ny[a] = ny
+    c_dist[a] = dist
+    c_gap[a] = g
+    c_un[a] = un
+    c_img[a] = img
+    c_mu[a] = mu
+    c_b[a] = b
+    c_Pprev[a] = p_prev
+    c_P[a] = p0
+
+
 @njit(cache=True)
 def find_candidates(
     x, y, vx, vy, rad, inv_m, pi, pj, pairP, L, delta, shear_rate, dt, e, eps_c, skin_c,
@@ -81,25 +102,15 @@ def find_candidates(
                 near_un[nn] = un
                 nn += 1
             continue
-        c_pair[nc] = k
-        c_i[nc] = i
-        c_j[nc] = j
-        c_nx[nc] = nx
-        c_ny[nc] = ny
-        c_dist[nc] = dist
-        c_gap[nc] = g
-        c_un[nc] = un
-        c_img[nc] = img
-        c_mu[nc] = 1.0 / (inv_m[i] + inv_m[j])
         if g <= 0.0 or g + dt * un <= 0.0:
             b = e * (un if un < 0.0 else 0.0)
             if g < 0.0:
                 b += OVERLAP_RELAX * g / dt
         else:
             b = g / dt
-        c_b[nc] = b
-        c_Pprev[nc] = pairP[k]
-        c_P[nc] = pairP[k] if warm_start else 0.0
+        _record(nc, k, i, j, nx, ny, dist, g, un, img, 1.0 / (inv_m[i] + inv_m[j]), b,
+                pairP[k], pairP[k] if warm_start else 0.0, c_pair, c_i, c_j, c_nx, c_ny,
+                c_dist, c_gap, c_un, c_img, c_mu, c_b, c_P, c_Pprev)  # fmt: skip
         nc += 1
     return nc, nn
 
@@ -128,19 +139,9 @@ def add_violated(
         ny = dy / dist
         unp = (vx[j] + img * gdL - vx[i]) * nx + (vy[j] - vy[i]) * ny
         if g + dt * unp < 0.0:
-            c_pair[nc] = k
-            c_i[nc] = i
-            c_j[nc] = j
-            c_nx[nc] = nx
-            c_ny[nc] = ny
-            c_dist[nc] = dist
-            c_gap[nc] = g
-            c_un[nc] = near_un[q]
-            c_img[nc] = img
-            c_mu[nc] = 1.0 / (inv_m[i] + inv_m[j])
-            c_b[nc] = g / dt
-            c_Pprev[nc] = pairP[k]
-            c_P[nc] = 0.0
+            _record(nc, k, i, j, nx, ny, dist, g, near_un[q], img, 1.0 / (inv_m[i] + inv_m[j]),
+                    g / dt, pairP[k], 0.0, c_pair, c_i, c_j, c_nx, c_ny, c_dist, c_gap, c_un,
+                    c_img, c_mu, c_b, c_P, c_Pprev)  # fmt: skip
             near[q] = -1
             nc += 1
     return nc
