@@ -111,12 +111,12 @@ def _save_checkpoint(path: Path, eng: Engine, state: dict) -> None:
     os.replace(tmp, path)
 
 
-def _load_checkpoint(path: Path, eng: Engine) -> dict:
+def _load_checkpoint(path: Path) -> tuple[dict, dict]:
+    """``(engine arrays and step, loop bookkeeping)`` of a checkpoint."""
     with np.load(path) as z:
-        for k in _ENGINE_ARRAYS:
-            setattr(eng, k, np.ascontiguousarray(z[k]))
-        eng.step = int(z["step"])
-        return json.loads(str(z["state"]))
+        arrays = {k: np.ascontiguousarray(z[k]) for k in _ENGINE_ARRAYS}
+        arrays["step"] = int(z["step"])
+        return arrays, json.loads(str(z["state"]))
 
 
 def _merge_segments(parts: Path, out: Path, nseg: int, meta) -> None:
@@ -230,12 +230,12 @@ def simulate(p: RunParams, out_dir, log=sys.stderr, engine_options=None, resume=
     resumed_from = None
     resume = resume and ckpt.exists()
     if resume:
-        fresh = Engine(st["x"], st["y"], st["vx"], st["vy"], d, L, gd, p.dt, p.e, tol=p.tol,
-                       max_iter=p.max_iter, skin=p.skin, omega=p.omega, **opts)  # fmt: skip
-        saved = _load_checkpoint(ckpt, fresh)
+        arrays, saved = _load_checkpoint(ckpt)
         resume = saved["params"] == loop["params"]
         if resume:
-            eng, loop = fresh, saved
+            for k, v in arrays.items():
+                setattr(eng, k, v)
+            loop = saved
             resumed_from = eng.step
             print(f"granular simulate: resuming at step {eng.step} of {nsteps}", file=log)
         else:  # e.g. a workflow rerun after a config change: the old run is stale

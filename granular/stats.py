@@ -112,7 +112,7 @@ def block_length(x, n_total: int | None = None) -> tuple[int, bool, float]:
     cap = max(1, n // MIN_BLOCKS)
     limited = want > cap
     want = min(want, cap)
-    sizes, errs = blocking_curve(x[: n if n_total is None else x.size])
+    sizes, errs = blocking_curve(x)
     ok = x.size // sizes >= CURVE_MIN_BLOCKS
     if ok.sum() >= 2:
         sizes, errs = sizes[ok], errs[ok]
