@@ -19,9 +19,9 @@ import time
 
 import numpy as np
 
-from granular.engine import SI_ITER, SI_UPD, Engine
-from granular.params import RunParams
-from granular.simulation import initial_state
+from granular.sim.engine import SI_ITER, SI_UPD, Engine
+from granular.sim.params import RunParams
+from granular.sim.run import initial_state
 
 VARIANTS = {
     "default": {},

@@ -17,9 +17,9 @@ import time
 
 import numba
 
-from granular.engine import Engine
-from granular.params import RunParams
-from granular.simulation import initial_state
+from granular.sim.engine import Engine
+from granular.sim.params import RunParams
+from granular.sim.run import initial_state
 
 
 def timed(st, eng, e, dt, nsteps, threads):

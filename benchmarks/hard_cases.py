@@ -19,8 +19,8 @@ from pathlib import Path
 import numpy as np
 import pyarrow.parquet as pq
 
-from granular.params import RunParams
-from granular.simulation import simulate
+from granular.sim.params import RunParams
+from granular.sim.run import simulate
 
 # name -> RunParams keywords (N = 1000 unless said); kept short enough for a 2-core machine
 CASES = {

@@ -1,7 +1,7 @@
 """Peer benchmark: the same sheared cell in LAMMPS (soft Hookean disks) and in this engine.
 
 Issue #5. One cell, (e, nu) = (0.5, 0.7) by default, N = 1000, is run twice from the *same*
-initial state (``granular.simulation.initial_state``, seed 0):
+initial state (``granular.sim.run.initial_state``, seed 0):
 
 * by this engine, through the command line (``granular simulate`` + ``granular reduce``,
   ``--threads 1``), at ``--gran-dt`` (default 1e-3);
@@ -18,7 +18,7 @@ Stresses: LAMMPS' ``compute pressure NULL virial`` in 2D is (1/A) sum r_ij f_ij,
 length, compression positive, the same sign convention as ``sigma_s`` of this engine (SPEC 4),
 so p^s = (Pxx + Pyy)/2 and s^s = -Pxy. It is averaged every step over windows of
 ``--window`` time units (``fix ave/time``; default 1e-3 = the engine's dt, so both series
-have one row per 1e-3 of strain) and block-averaged with ``granular.stats.block_average``.
+have one row per 1e-3 of strain) and block-averaged with ``observables.stats.block_average``.
 Units: this engine's stresses are absolute in the units d = 1, gamma_dot = 1 and mass = mass
 of a grain of diameter 1 (m_i = d_i^2, *not* divided by the mean mass <d^2> ~ 1.013); LAMMPS
 (``units lj``) with rmass = d_i^2, L and gamma_dot = 1 gives the same units, so the numbers
@@ -41,7 +41,7 @@ independent of se*. Wall times are whole-run (transient + averaging) per unit st
 engine's from ``run.json`` (its loop, Parquet export included; a short warm-up run first, so
 numba's compilation is not timed) and from ``Engine.run`` alone in this process (same
 trajectory), LAMMPS' from its ``run`` commands (the dense overlap window excluded).
-Two errors are given: the automatic block length of ``granular.stats`` and fixed blocks of
+Two errors are given: the automatic block length of ``observables.stats`` and fixed blocks of
 ``--fixed-block`` strain (``block_average(x, block=...)``). At (0.5, 0.7) the automatic one
 underestimates the error of a 10-strain mean about 3x (a slow mode it does not see: the
 scatter between seeds is ~0.09 on p^s = 3.1 against a reported 0.03), so both ratios are
@@ -100,8 +100,8 @@ def load_lammps():
 
 
 def block(x, length=None):
-    """``granular.stats.block_average`` (automatic block length unless ``length`` samples)."""
-    from granular.stats import block_average
+    """``stats.block_average`` (automatic block length unless ``length`` samples)."""
+    from granular.observables.stats import block_average
 
     r = block_average(np.asarray(x, dtype=float), block=length)
     return {"mean": r.mean, "err": r.err, "block": r.block, "n_blocks": r.n_blocks,
@@ -153,8 +153,8 @@ def run_granular(args, workdir: Path, dt: float | None = None) -> dict:
 def run_granular_inprocess(args, st: dict) -> dict:
     """The same run in this process, through ``Engine.run`` only (no Parquet export), after a
     warm-up call: the engine's own cost, and a check of the command's stresses."""
-    from granular.engine import SF_S, Engine
-    from granular.params import RunParams
+    from granular.sim.engine import SF_S, Engine
+    from granular.sim.params import RunParams
 
     p = RunParams(e=args.e, nu=args.nu, dt=args.gran_dt, n_grains=args.n_grains, seed=args.seed)
     gd = float(st["shear_rate"])
@@ -401,8 +401,8 @@ def main(argv=None):
         print(f"peer_lammps: skipped: {why}")
         return None
 
-    from granular.params import RunParams
-    from granular.simulation import initial_state
+    from granular.sim.params import RunParams
+    from granular.sim.run import initial_state
 
     probe = lammps_mod.lammps(cmdargs=["-log", "none", "-screen", "none", "-nocite"])
     out = {"cell": {"e": args.e, "nu": args.nu, "n_grains": args.n_grains, "seed": args.seed,

@@ -2,7 +2,7 @@
 
 Reads the ``series.parquet`` of finished cells (e.g. the study's ``results/cells/...``),
 drops the transient, and block-averages the first 1/8, 1/4, 1/2 and all of the steady
-state with ``granular.stats`` (the reduction's estimator). An error that falls as
+state with ``granular.observables.stats`` (the reduction's estimator). An error that falls as
 1/sqrt(strain) means the run is long against its correlation time.
 
     python benchmarks/run_length.py results/cells/e=0.5/nu=0.7/dt=0.002 [...]
@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pyarrow.parquet as pq
 
-from granular.stats import block_average
+from granular.observables.stats import block_average
 
 
 def main():

@@ -10,7 +10,7 @@ SPEC section 3. Three tables per cell:
     one row per step: time, strain, temperature, instantaneous stresses, solver statistics.
 
 Every file carries key/value metadata ``granular.schema`` (:data:`SCHEMA_VERSION`),
-``granular.version``, ``granular.threads`` and ``granular.params`` (JSON of the run
+``granular.version``, ``granular.threads`` and ``granular.sim.params`` (JSON of the run
 parameters). Files are written to ``<name>.parquet.part`` and renamed on a clean close, so a
 killed run never leaves a file that looks complete.
 """
@@ -95,7 +95,7 @@ def file_metadata(params: dict, threads: int) -> dict[bytes, bytes]:
         b"granular.schema": SCHEMA_VERSION.encode(),
         b"granular.version": __version__.encode(),
         b"granular.threads": str(int(threads)).encode(),
-        b"granular.params": json.dumps(params, sort_keys=True, default=float).encode(),
+        b"granular.sim.params": json.dumps(params, sort_keys=True, default=float).encode(),
     }
 
 
@@ -196,7 +196,7 @@ def open_table(path, table: str) -> pq.ParquetFile:
 def table_params(pf: pq.ParquetFile) -> dict:
     """The run parameters stored in a table's metadata."""
     meta = pf.schema_arrow.metadata or {}
-    return json.loads(meta.get(b"granular.params", b"{}"))
+    return json.loads(meta.get(b"granular.sim.params", b"{}"))
 
 
 def iter_batches(pf: pq.ParquetFile, columns=None, batch_size=1 << 18):

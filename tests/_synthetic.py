@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from granular.collect import CELL_KEYS, EQ_KEYS, NO_ERR
+from granular.study.collect import CELL_KEYS, EQ_KEYS, NO_ERR
 
 
 def cell_observables(e: float, nu: float, dt: float, rng) -> dict:

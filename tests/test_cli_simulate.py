@@ -94,7 +94,7 @@ def test_outputs_follow_the_contract(tmp_path):
         pf = pq.ParquetFile(out / f"{name}.parquet")
         assert pf.schema_arrow.names == schema.names
         meta = pf.schema_arrow.metadata
-        params = json.loads(meta[b"granular.params"])
+        params = json.loads(meta[b"granular.sim.params"])
         assert params["e"] == 0.5 and params["nu"] == 0.6
         assert meta[b"granular.threads"] == b"1" and b"granular.version" in meta
     s = pq.read_table(out / "series.parquet").to_pandas()

@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from granular.cli import main as cli
-from granular.engine import Engine
+from granular.sim.engine import Engine
 
 
 def exact_collision(v1, v2, m1, m2, n, e):

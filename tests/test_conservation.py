@@ -6,9 +6,9 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from granular.engine import SF_DISS, Engine
-from granular.params import RunParams
-from granular.simulation import initial_state, simulate
+from granular.sim.engine import SF_DISS, Engine
+from granular.sim.params import RunParams
+from granular.sim.run import initial_state, simulate
 
 
 def _engine(e, nu, n, shear_rate, tol, seed=3, dt=1e-3):

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from granular import fabric, stats
+from granular.observables import fabric, stats
 
 
 def draw_theta(rng, n, a, ap):

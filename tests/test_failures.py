@@ -8,10 +8,10 @@ import json
 import numpy as np
 import pytest
 
-from granular import simulation
-from granular.engine import Engine
-from granular.params import RunParams
-from granular.simulation import SimulationError, simulate
+from granular.sim import run as simulation
+from granular.sim.engine import Engine
+from granular.sim.params import RunParams
+from granular.sim.run import SimulationError, simulate
 
 DEVNULL = open("/dev/null", "w")  # noqa: SIM115
 

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from granular import force_network as fn
+from granular.observables import network_model as fn
 
 BASES = [0.0, 0.3, 0.5, 0.999999, 1.0, 1.0000003, 1.4, -0.3, -0.8]
 
@@ -106,7 +106,7 @@ def test_real_L_sums_match_closed_forms_at_small_L(r, L):
     closed form r (1 - r^L) / (1 - r) (real part for r < 0) and its derivative form."""
     import cmath
 
-    from granular.force_network import geometric_sum, weighted_geometric_sum
+    from granular.observables.network_model import geometric_sum, weighted_geometric_sum
 
     rl = cmath.exp(L * cmath.log(complex(r)))
     g = (r * (1 - rl) / (1 - r)).real

@@ -1,11 +1,11 @@
-"""Grain forces, Lees-Edwards pair distances, C(r) and xi (granular.forces)."""
+"""Grain forces, Lees-Edwards pair distances, C(r) and xi (observables.force_correlation)."""
 
 import itertools
 
 import numpy as np
 import pytest
 
-from granular import forces
+from granular.observables import force_correlation as forces
 
 
 def test_grain_forces_are_scalar_sums():

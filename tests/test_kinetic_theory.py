@@ -1,11 +1,11 @@
-"""Kinetic-theory formulas reduce to their known limits (granular.kinetic_theory)."""
+"""Kinetic-theory formulas reduce to their known limits (granular.observables.kinetic_theory)."""
 
 import math
 
 import numpy as np
 import pytest
 
-from granular import kinetic_theory as kt
+from granular.observables import kinetic_theory as kt
 
 
 def test_henderson_chi():

@@ -7,7 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from granular.lees_edwards import separation, wrap_array
-from granular.neighbours import build_pairs, carry_over
+from granular.sim.neighbours import build_pairs, carry_over
 
 coords = st.floats(0.0, 1.0, allow_nan=False, exclude_max=True)
 

@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from granular import network as nw
-from granular import stats
+from granular.observables import network as nw
+from granular.observables import stats
 
 
 def chain(k):

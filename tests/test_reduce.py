@@ -10,10 +10,11 @@ import pyarrow.parquet as pq
 import pytest
 import reduce_fixtures as rf
 
-from granular import force_network, kinetic_theory
-from granular import reduce as red
 from granular.commands import reduce as cmd
 from granular.errors import UserError
+from granular.observables import kinetic_theory
+from granular.observables import network_model as force_network
+from granular.observables import reduce as red
 
 TRANSIENT = 20
 N_STEPS = 200

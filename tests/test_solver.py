@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from granular.engine import SF_S, Engine
-from granular.params import RunParams
-from granular.simulation import initial_state
+from granular.sim.engine import SF_S, Engine
+from granular.sim.params import RunParams
+from granular.sim.run import initial_state
 
 
 @pytest.fixture(scope="module")
@@ -47,7 +47,7 @@ def test_accelerations_keep_the_converged_answer(dense_state, variant):
 def test_solution_satisfies_the_contact_law(dense_state):
     """Every contact with P > 0 sits on its velocity law, w = u_n+ + b = 0 (SPEC 2), with b
     rebuilt independently from the exported gap and pre-step velocity."""
-    from granular.solver import OVERLAP_RELAX
+    from granular.sim.solver import OVERLAP_RELAX
 
     st, eng = dense_state
     dt, e = 1e-3, 0.0

@@ -1,4 +1,4 @@
-"""Block averaging and paired estimators against analytic standard errors (granular.stats)."""
+"""Block averaging and paired estimators against analytic standard errors (observables.stats)."""
 
 import math
 
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.signal import lfilter
 
-from granular import stats
+from granular.observables import stats
 
 
 def ar1(rng, a, n, sigma=1.0):

@@ -1,11 +1,11 @@
-"""Static, collisional and kinetic stress by hand (granular.stress)."""
+"""Static, collisional and kinetic stress by hand (granular.observables.stress)."""
 
 import math
 
 import numpy as np
 import pytest
 
-from granular import stress
+from granular.observables import stress
 
 
 def test_single_contact_at_minus_45_deg_gives_positive_shear():

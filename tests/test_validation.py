@@ -9,9 +9,9 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from granular.kinetic_theory import haff_tau, haff_temperature, henderson_chi
-from granular.params import RunParams
-from granular.simulation import simulate
+from granular.observables.kinetic_theory import haff_tau, haff_temperature, henderson_chi
+from granular.sim.params import RunParams
+from granular.sim.run import simulate
 
 DEVNULL = open("/dev/null", "w")  # noqa: SIM115 - progress lines are not wanted in tests
 

@@ -24,11 +24,11 @@ sys.path.insert(0, str(Path(__file__).parent))
 
 from _synthetic import write_cells  # noqa: E402
 
-from granular import collect as gc  # noqa: E402
-from granular import figures as gf  # noqa: E402
 from granular.errors import UserError  # noqa: E402
-from granular.speed_vs_error import COLUMNS as SVE_COLUMNS  # noqa: E402
-from granular.speed_vs_error import speed_vs_error_table  # noqa: E402
+from granular.study import collect as gc  # noqa: E402
+from granular.study import figures as gf  # noqa: E402
+from granular.study.speed_vs_error import COLUMNS as SVE_COLUMNS  # noqa: E402
+from granular.study.speed_vs_error import speed_vs_error_table  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 SNAKEMAKE = shutil.which("snakemake")

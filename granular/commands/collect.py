@@ -5,20 +5,20 @@ Reads every sheared cell's observables.json (files, directories searched recursi
 globs) and writes one row per cell with the keys of SPEC 8 as columns, the force network
 model's lhs/rhs table (rhs for each xi estimator and both real-L forms), and, with
 --equilibrium, one row per elastic equilibrium run. With --sweep RUN... --out-speed-vs-error
-CSV it tabulates a speed-vs-error sweep instead or as well (see granular.speed_vs_error).
+CSV it tabulates a speed-vs-error sweep instead or as well (see granular.study.speed_vs_error).
 """
 
 from __future__ import annotations
 
-from granular.collect import (
+from granular.errors import UserError
+from granular.study.collect import (
     ESTIMATORS,
     collapse_table,
     equilibrium_table,
     observables_table,
     write_csv,
 )
-from granular.errors import UserError
-from granular.speed_vs_error import speed_vs_error_table
+from granular.study.speed_vs_error import speed_vs_error_table
 
 
 def add_arguments(parser) -> None:

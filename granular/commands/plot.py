@@ -7,7 +7,7 @@ collapse_estimators, speed_vs_error. --out names the PNG; the PDF gets the same 
 
 from __future__ import annotations
 
-from granular.figures import ESTIMATORS, NAMES, make_figure
+from granular.study.figures import ESTIMATORS, NAMES, make_figure
 
 
 def add_arguments(parser) -> None:

@@ -74,7 +74,7 @@ def distributions_path(out) -> Path:
 
 
 def main(args) -> int:
-    from granular.reduce import reduce_cell  # numba kernels compile on first use only
+    from granular.observables.reduce import reduce_cell  # numba kernels compile on first use only
 
     out = Path(args.out) if args.out else Path(args.dir) / "observables.json"
     if not out.parent.is_dir():

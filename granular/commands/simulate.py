@@ -11,7 +11,7 @@ import argparse
 import sys
 
 from granular.errors import UserError
-from granular.params import RunParams
+from granular.sim.params import RunParams
 
 _D = RunParams()
 
@@ -125,7 +125,7 @@ def main(args) -> int:
             f"threads = {threads} is out of range; "
             f"valid range is [1, {numba.config.NUMBA_NUM_THREADS}]"
         )
-    from granular.simulation import SimulationError, simulate
+    from granular.sim.run import SimulationError, simulate
 
     try:
         run = simulate(params, args.out, resume=args.resume)

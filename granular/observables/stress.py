@@ -8,7 +8,7 @@ in 2D); V = L^2.
 Sign convention (stated once for the package): under positive shear contacts gather near
 theta = -45 deg in lab axes, so ``Sigma_xy < 0``; the reported shear stress is
 ``s = -Sigma_xy > 0``. The fabric module measures theta clockwise from the flow axis for the
-same reason (see :mod:`granular.fabric`).
+same reason (see :mod:`granular.observables.fabric`).
 """
 
 from __future__ import annotations

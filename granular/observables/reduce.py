@@ -12,7 +12,7 @@ Averaging. Series rows with ``step < transient_steps`` are discarded (the contac
 tables of sheared runs start after the transient; the same cut is applied to them anyway).
 Stresses, temperature and solver statistics come from the per-step series table; network,
 fabric, cluster and correlation observables from the sampled steps. Every observable is a
-function of the means of per-step sums and gets its error from :func:`granular.stats.delta_method`
+function of the means of per-step sums and gets its error from :func:`.stats.delta_method`
 (block averaging of the influence series, block length from its autocorrelation), so paired
 noise cancels, e.g. ``lhs_p = <p_s - p_bc> / <p_bc>``. Errors of chi and xi_el from the
 equilibrium run are independent and added in quadrature.
@@ -34,8 +34,10 @@ from pathlib import Path
 
 import numpy as np
 
-from granular import fabric, force_network, forces, kinetic_theory, network, stats, stress
 from granular.errors import UserError
+from granular.observables import fabric, kinetic_theory, network, stats, stress
+from granular.observables import force_correlation as forces
+from granular.observables import network_model as force_network
 from granular.tables import iter_batches, open_table, table_params
 
 SERIES_COLUMNS = [

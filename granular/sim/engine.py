@@ -1,7 +1,7 @@
 """The Contact Dynamics time loop: compiled steps over a Lees–Edwards box.
 
 :func:`run_steps` advances the state by ``nsteps`` steps entirely in compiled code (SPEC 2):
-Verlet list upkeep, candidate contacts, the impulse solve (``granular.solver``), per-step
+Verlet list upkeep, candidate contacts, the impulse solve (``granular.sim.solver``), per-step
 observables for the series table and, optionally, the contact rows of the first step.
 :class:`Engine` keeps the state between calls and is the Python entry point.
 
@@ -22,8 +22,8 @@ import numpy as np
 from numba import njit
 
 from granular.lees_edwards import wrap
-from granular.neighbours import build_pairs, carry_over
-from granular.solver import add_violated, find_candidates, solve
+from granular.sim.neighbours import build_pairs, carry_over
+from granular.sim.solver import add_violated, find_candidates, solve
 
 # float columns of the per-step series block returned by run_steps
 SF_T, SF_TEMP = 0, 1

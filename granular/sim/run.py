@@ -1,7 +1,7 @@
 """One run of ``granular simulate``: initial state, the step loop, the exported tables.
 
 SPEC sections 1, 3 and 8; details of the output in ``docs/contracts.md``. The compiled loop
-(:class:`granular.engine.Engine`) runs in chunks that end at sampled steps; each chunk's
+(:class:`granular.sim.engine.Engine`) runs in chunks that end at sampled steps; each chunk's
 series rows and the sampled contact and grain rows go to buffered Parquet writers
 (``granular.tables``). ``run.json`` is written last, atomically: its presence marks a
 complete run.
@@ -19,7 +19,7 @@ import numba
 import numpy as np
 
 from granular import __version__
-from granular.engine import (
+from granular.sim.engine import (
     N_SF,
     SF_DISS,
     SF_OVL,
@@ -36,8 +36,8 @@ from granular.engine import (
     SI_UPD,
     Engine,
 )
-from granular.packing import box_side, diameters, initial_velocities, random_packing
-from granular.params import MAX_STEP_DISPLACEMENT, RunParams, load_scene
+from granular.sim.packing import box_side, diameters, initial_velocities, random_packing
+from granular.sim.params import MAX_STEP_DISPLACEMENT, RunParams, load_scene
 from granular.tables import TableWriter, file_metadata
 
 CHUNK_MAX = 2000  # longest compiled chunk between returns to Python (progress, checks)
@@ -133,7 +133,7 @@ def _merge_segments(parts: Path, out: Path, nseg: int, meta) -> None:
 def _relative_errors(p_s, s_s) -> tuple[float, float, bool]:
     """Block-averaged relative standard errors of p_s and s_s, and whether either is limited
     (series too short for its block length: the error would be an underestimate)."""
-    from granular.stats import block_average
+    from granular.observables.stats import block_average
 
     rp = block_average(p_s)
     rs = block_average(s_s)

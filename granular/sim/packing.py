@@ -15,7 +15,7 @@ from numba import njit
 
 from granular.errors import UserError
 from granular.lees_edwards import pair_separation
-from granular.neighbours import build_pairs
+from granular.sim.neighbours import build_pairs
 
 INFLATE = 1e-3  # relative diameter inflation during the minimisation
 NU_MAX = 0.82
