@@ -116,6 +116,10 @@ def main(args) -> int:
         scene=args.scene,
         threads=threads,
         skin=args.skin,
+        omega=args.omega,
+        checkpoint_every=args.checkpoint_every,
+        target_error=args.target_error,
+        min_strain=args.min_strain,
     )
     params.validate()  # before anything is written
     import numba
