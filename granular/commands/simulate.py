@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from granular.errors import UserError
+from granular.errors import UserError, check_range
 from granular.sim.params import RunParams
 
 _D = RunParams()
@@ -90,6 +90,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="continue a killed run from DIR's checkpoint (a fresh start if there is none)",
     )
+    p.add_argument(
+        "--progress-every",
+        type=float,
+        default=10.0,
+        metavar="SECONDS",
+        help="wall seconds between progress lines on stderr (0: none; default %(default)s)",
+    )
 
 
 def main(args) -> int:
@@ -122,6 +129,7 @@ def main(args) -> int:
         min_strain=args.min_strain,
     )
     params.validate()  # before anything is written
+    check_range("progress_every", args.progress_every, 0.0, None)
     import numba
 
     if threads > numba.config.NUMBA_NUM_THREADS:
@@ -132,7 +140,7 @@ def main(args) -> int:
     from granular.sim.run import SimulationError, simulate
 
     try:
-        run = simulate(params, args.out, resume=args.resume)
+        run = simulate(params, args.out, resume=args.resume, progress_every=args.progress_every)
     except SimulationError as exc:
         print(f"granular simulate: error: {exc}", file=sys.stderr)
         return 3

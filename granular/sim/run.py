@@ -38,6 +38,7 @@ from granular.sim.engine import (
 )
 from granular.sim.packing import box_side, diameters, initial_velocities, random_packing
 from granular.sim.params import MAX_STEP_DISPLACEMENT, RunParams, load_scene
+from granular.sim.progress import DEFAULT_EVERY, Progress
 from granular.tables import TableWriter, file_metadata
 
 CHUNK_MAX = 2000  # longest compiled chunk between returns to Python (progress, checks)
@@ -159,7 +160,10 @@ def _resume_key(params: dict) -> dict:
     return {k: v for k, v in params.items() if k not in ("threads", "checkpoint_every")}
 
 
-def simulate(p: RunParams, out_dir, log=sys.stderr, engine_options=None, resume=False) -> dict:
+def simulate(
+    p: RunParams, out_dir, log=sys.stderr, engine_options=None, resume=False,
+    progress_every=DEFAULT_EVERY,
+) -> dict:  # fmt: skip
     """Run one cell and write its tables into ``out_dir``. Returns the run.json dict.
 
     Rows are written in segments (``out_dir/.parts``), one per ``p.checkpoint_every`` time
@@ -170,9 +174,11 @@ def simulate(p: RunParams, out_dir, log=sys.stderr, engine_options=None, resume=
     end; the segments and the checkpoint are then removed.
 
     ``engine_options`` (dict) passes ``by_cluster``/``warm_start`` to the engine
-    (benchmarks only).
+    (benchmarks only). ``progress_every`` (seconds, 0: off) is the interval of the progress
+    lines on ``log`` (:mod:`granular.sim.progress`).
     """
     p.validate()
+    progress = Progress(p, log, progress_every)
     numba.set_num_threads(int(p.threads))
     st = initial_state(p)
     n = st["x"].shape[0]
@@ -254,7 +260,6 @@ def simulate(p: RunParams, out_dir, log=sys.stderr, engine_options=None, resume=
     # adaptive stop (--target-error): per-step p_s and s_s of the steady state so far
     p_hist, s_hist = _steady_series(parts, loop["segment"], t_steps) if p.target_error else ([], [])
     stop = None
-    next_report = (eng.step / nsteps) // 0.1 * 0.1 + 0.1
     stall = 0  # consecutive unconverged steps
     while eng.step < nsteps:
         seg_end = min(nsteps, (eng.step // seg_steps + 1) * seg_steps)
@@ -282,7 +287,7 @@ def simulate(p: RunParams, out_dir, log=sys.stderr, engine_options=None, resume=
                 length = min(length, CHUNK_MAX, seg_end - s)
                 if is_sample:
                     sample_grains(s)
-                ser_f, ser_i, smp = eng.run(length, sample_first=is_sample)
+                ser_f, ser_i, smp = progress.run(eng, length, is_sample, nsteps)
                 if not np.all(np.isfinite(ser_f)) or not (
                     np.all(np.isfinite(eng.x)) and np.all(np.isfinite(eng.vx))
                 ):
@@ -326,11 +331,6 @@ def simulate(p: RunParams, out_dir, log=sys.stderr, engine_options=None, resume=
                 loop["unconverged"] += int((ser_i[:, SI_CONV] == 0).sum())
                 loop["max_overlap"] = max(loop["max_overlap"], float(ser_f[:, SF_OVL].max()))
                 loop["updates"] += int(ser_i[:, SI_UPD].sum())
-                if eng.step / nsteps >= next_report:
-                    print(f"granular simulate: {100 * eng.step / nsteps:.0f}% "
-                          f"({eng.step}/{nsteps} steps)", file=log)  # fmt: skip
-                    while eng.step / nsteps >= next_report:
-                        next_report += 0.1
             if p.target_error and (eng.step - t_steps) * p.dt * gd >= p.min_strain - 1e-9:
                 ep, es, limited = _relative_errors(np.concatenate(p_hist), np.concatenate(s_hist))
                 if ep < p.target_error and es < p.target_error and not limited:
