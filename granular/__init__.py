@@ -11,11 +11,12 @@ from pathlib import Path
 
 
 def _kernel_hash() -> str:
-    """Hash of the package's modules that hold numba kernels (the compiled code's sources)."""
+    """Hash of the package's modules that hold numba kernels (the compiled code's sources),
+    and of contracts.py, whose series layout the kernels read as compile-time constants."""
     h = hashlib.sha256()
     for f in sorted(Path(__file__).parent.rglob("*.py")):
         text = f.read_bytes()
-        if b"njit(" in text:
+        if b"njit(" in text or f.name == "contracts.py":
             h.update(f.name.encode())
             h.update(text)
     return h.hexdigest()[:16]

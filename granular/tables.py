@@ -26,6 +26,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from granular import __version__
+from granular.contracts import STRESS_COLUMNS
 from granular.errors import UserError
 
 SCHEMA_VERSION = "1"
@@ -67,9 +68,8 @@ _SERIES_FIELDS = [
     ("strain", pa.float64()),
     ("T", pa.float64()),  # granular temperature, m T = <m_i |dv_i|^2>  (SPEC 4)
 ]
-for _kind in ("s", "bc", "kin"):
-    for _comp in ("xx", "yy", "xy"):
-        _SERIES_FIELDS.append((f"sigma_{_kind}_{_comp}", pa.float64()))
+# sigma_{s,bc,kin}_{xx,yy,xy}: static, collisional, kinetic stress  [m tau^-2]
+_SERIES_FIELDS += [(c, pa.float64()) for c in STRESS_COLUMNS]
 _SERIES_FIELDS += [
     ("n_candidates", pa.int32()),  # candidate contacts entering the solver
     ("n_contacts", pa.int32()),  # contacts with P > 0

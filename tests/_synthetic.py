@@ -8,7 +8,12 @@ from pathlib import Path
 
 import numpy as np
 
-from granular.study.collect import CELL_KEYS, EQ_KEYS, NO_ERR
+from granular.contracts import (
+    EQUILIBRIUM_EXACT,
+    EQUILIBRIUM_KEYS,
+    SHEAR_EXACT,
+    SHEAR_KEYS,
+)
 
 
 def cell_observables(e: float, nu: float, dt: float, rng) -> dict:
@@ -32,8 +37,8 @@ def cell_observables(e: float, nu: float, dt: float, rng) -> dict:
     obs.update(lhs_p=xi - 1, rhs_p=(xi - 1) * 0.9, lhs_s=0.3 * (xi - 1), rhs_s=0.25 * (xi - 1))
     obs.update(lhs_xx=1.05 * (xi - 1), rhs_xx=(xi - 1), iterations_mean=10.0, iterations_max=99)
     obs.update(unconverged_steps=0, max_overlap=1e-6, wall_s=1.0)
-    for k in CELL_KEYS:
-        if k not in NO_ERR:
+    for k in SHEAR_KEYS:
+        if k not in SHEAR_EXACT:
             v = obs.get(k)
             obs[f"{k}_err"] = None if v is None else abs(v) * 0.03
     return obs
@@ -55,8 +60,12 @@ def write_cells(root: Path, es=(0.75, 0.0), nus=(0.3, 0.7, 0.79), dts=(0.004, 0.
     for nu in nus:
         d = root / "equilibrium" / f"nu={nu:g}"
         d.mkdir(parents=True, exist_ok=True)
-        obs = {k: 1.0 for k in EQ_KEYS}
-        obs.update({f"{k}_err": 0.01 for k in EQ_KEYS if k != "nu"}, nu=nu, omega=None)
+        obs = {k: 1.0 for k in EQUILIBRIUM_KEYS}
+        obs.update(
+            {f"{k}_err": 0.01 for k in EQUILIBRIUM_KEYS if k not in EQUILIBRIUM_EXACT},
+            nu=nu,
+            omega=None,
+        )
         (d / "observables.json").write_text(json.dumps(obs))
         eqs.append(d / "observables.json")
     return cells, eqs

@@ -10,6 +10,7 @@ import pyarrow.parquet as pq
 import pytest
 import reduce_fixtures as rf
 
+from granular import contracts
 from granular.commands import reduce as cmd
 from granular.errors import UserError
 from granular.observables import kinetic_theory
@@ -41,9 +42,9 @@ def shear_obs(cells):
 
 def test_every_spec_key_is_present(shear_obs):
     obs, dists = shear_obs
-    for k in red.SHEAR_KEYS:
+    for k in contracts.SHEAR_KEYS:
         assert k in obs
-        if k not in red.EXACT_KEYS:
+        if k not in contracts.SHEAR_EXACT:
             assert k + "_err" in obs
     assert obs["chi_source"] == "henderson" and obs["xi_headline"] == "corr"
     assert {"theta_edges", "C_theta", "P_f", "C_r"} <= set(dists)
@@ -118,8 +119,8 @@ def test_streaming_in_small_batches_gives_the_same_answer(cells, shear_obs, monk
 def test_equilibrium_run_and_sheared_cell_with_it(cells):
     assert run_cmd([str(cells / "eq")]) == 0
     eq = json.loads((cells / "eq" / "observables.json").read_text())
-    for k in red.EQUILIBRIUM_KEYS:
-        assert k in eq and (k in red.EXACT_KEYS or k + "_err" in eq)
+    for k in contracts.EQUILIBRIUM_KEYS:
+        assert k in eq and (k in contracts.EQUILIBRIUM_EXACT or k + "_err" in eq)
     V, dt, T = rf.BOX**2, 1e-3, 2 * rf.C_DV**2
     omega = 2 * 2 / (dt * rf.N)  # 2 collisions per step, 2 grains each, per grain
     assert eq["omega"] == pytest.approx(omega)

@@ -24,6 +24,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 
 from _synthetic import write_cells  # noqa: E402
 
+from granular.contracts import FIGURES  # noqa: E402
 from granular.errors import UserError  # noqa: E402
 from granular.study import collect as gc  # noqa: E402
 from granular.study import figures as gf  # noqa: E402
@@ -83,16 +84,6 @@ figures:
   xi_threshold: 1.25
 """
 
-FIGURES = [
-    "stress_large_e",
-    "stress_small_e",
-    "polar",
-    "anisotropy",
-    "network",
-    "collapse",
-    "collapse_estimators",
-    "speed_vs_error",
-]
 
 
 def workdir(tmp_path: Path) -> Path:

@@ -10,9 +10,9 @@ CSV it tabulates a speed-vs-error sweep instead or as well (see granular.study.s
 
 from __future__ import annotations
 
+from granular.contracts import ESTIMATORS, XI_HEADLINE
 from granular.errors import UserError
 from granular.study.collect import (
-    ESTIMATORS,
     collapse_table,
     equilibrium_table,
     observables_table,
@@ -39,8 +39,9 @@ def add_arguments(parser) -> None:
     parser.add_argument(
         "--xi-estimator",
         choices=ESTIMATORS,
-        default="corr",
-        help="headline force-network size estimator, recorded in collapse.csv (default corr)",
+        default=XI_HEADLINE,
+        help="headline force-network size estimator, recorded in collapse.csv "
+        f"(default {XI_HEADLINE})",
     )
     parser.add_argument("--out-observables", metavar="CSV", help="one row per sheared cell")
     parser.add_argument("--out-collapse", metavar="CSV", help="lhs/rhs of the network model")

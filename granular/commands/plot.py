@@ -7,11 +7,12 @@ collapse_estimators, speed_vs_error. --out names the PNG; the PDF gets the same 
 
 from __future__ import annotations
 
-from granular.study.figures import ESTIMATORS, NAMES, make_figure
+from granular.contracts import ESTIMATORS, FIGURES, XI_HEADLINE
+from granular.study.figures import make_figure
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("name", choices=NAMES, metavar="NAME", help=", ".join(NAMES))
+    parser.add_argument("name", choices=FIGURES, metavar="NAME", help=", ".join(FIGURES))
     parser.add_argument("--observables", metavar="CSV", help="results/tables/observables.csv")
     parser.add_argument("--collapse", metavar="CSV", help="results/tables/collapse.csv")
     parser.add_argument("--equilibrium", metavar="CSV", help="results/tables/equilibrium.csv")
@@ -24,7 +25,7 @@ def add_arguments(parser) -> None:
         metavar="E",
         help="restitution values of a stress figure (default: 0.92 0.75 0.5 or 0.25 0.1 0)",
     )
-    parser.add_argument("--xi-estimator", choices=ESTIMATORS, default="corr")
+    parser.add_argument("--xi-estimator", choices=ESTIMATORS, default=XI_HEADLINE)
     parser.add_argument(
         "--xi-threshold",
         type=float,

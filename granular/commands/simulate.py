@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from granular.contracts import NU_MAX
 from granular.errors import UserError, check_range
 from granular.sim.params import RunParams
 
@@ -18,7 +19,7 @@ _D = RunParams()
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--e", type=float, help="normal restitution coefficient, [0, 1]")
-    p.add_argument("--nu", type=float, help="packing fraction, (0, 0.82]")
+    p.add_argument("--nu", type=float, help=f"packing fraction, (0, {NU_MAX}]")
     p.add_argument("--dt", type=float, help="time step (units 1/gamma_dot or d/sqrt(T0))")
     p.add_argument("--out", required=True, help="output directory")
     p.add_argument("--n-grains", type=int, default=_D.n_grains, help="number of disks")

@@ -34,18 +34,29 @@ from pathlib import Path
 
 import numpy as np
 
+from granular.contracts import (
+    EQUILIBRIUM_EXACT,
+    EQUILIBRIUM_KEYS,
+    ESTIMATORS,
+    RHS_FORMS,
+    SHEAR_EXACT,
+    SHEAR_KEYS,
+    STRESS_COLUMNS,
+    XI_HEADLINE,
+)
 from granular.errors import UserError
 from granular.observables import fabric, kinetic_theory, network, stats, stress
 from granular.observables import force_correlation as forces
 from granular.observables import network_model as force_network
 from granular.tables import iter_batches, open_table, table_params
 
+# the series, contacts and grains columns reduce reads (a subset of granular.tables' schemas)
 SERIES_COLUMNS = [
     "step",
     "t",
     "strain",
     "T",
-    *[f"sigma_{k}_{c}" for k in ("s", "bc", "kin") for c in ("xx", "yy", "xy")],
+    *STRESS_COLUMNS,
     "n_contacts",
     "n_persistent",
     "n_collisions",
@@ -56,33 +67,8 @@ SERIES_COLUMNS = [
 CONTACT_COLUMNS = ["step", "i", "j", "nx", "ny", "dist", "force", "un_pre", "f_bc", "persistent"]
 GRAIN_COLUMNS = ["step", "i", "x", "y", "vx", "vy", "d", "m"]
 N_THETA_BINS = 36
-XI_NAMES = ("span", "chem", "corr")
-XI_HEADLINE = "corr"
 BATCH_ROWS = 1 << 18  # rows per streamed record batch (bounds memory)
 NU_MATCH_TOL = 2e-3  # |nu_cell - nu_equilibrium| allowed for --equilibrium
-
-SHEAR_KEYS = (
-    "e nu dt n_grains strain steps T n chi p_s s_s sxx_s p_bc s_bc sxx_bc p_kin s_kin p0 eta0 "
-    "p_pred s_pred_seed s_pred_2d C_v z Phi Psi a_c a_c_prime a_f a_f_prime xi_ratio_span "
-    "xi_ratio_chem xi_ratio_corr lhs_p rhs_p lhs_s rhs_s lhs_xx rhs_xx iterations_mean "
-    "iterations_max unconverged_steps max_overlap wall_s"
-).split()
-EQUILIBRIUM_KEYS = "nu T n omega chi chi_virial xi_el_corr p_s p_kin".split()
-# keys of SPEC 8 that are not averages and so carry no _err partner
-EXACT_KEYS = {
-    "e",
-    "nu",
-    "dt",
-    "n_grains",
-    "strain",
-    "steps",
-    "n",
-    "iterations_max",
-    "unconverged_steps",
-    "max_overlap",
-    "wall_s",
-}
-
 
 # ----------------------------------------------------------------------------- input
 
@@ -541,9 +527,9 @@ def _rhs_estimates(sampled, obs, xi_el, xi_el_err, warnings):
 
     # the corr columns only matter for the corr estimator: drop them otherwise (speed)
     ncore = nf + nn + nc
-    for xi_name in XI_NAMES:
+    for xi_name in ESTIMATORS:
         Xs = X if xi_name == "corr" else X[:, :ncore]
-        for method, suffix in (("closed", ""), ("linear", "_lin")):
+        for method, suffix in RHS_FORMS.items():
             for which in ("p", "s", "xx"):
                 key = f"rhs_{which}_{xi_name}{suffix}"
                 v, e = stats.delta_method(
@@ -745,11 +731,13 @@ def reduce_cell(directory, equilibrium=None) -> tuple[dict, dict]:
         _equilibrium_obs(run, series, sampled, obs, dists)
     obs["sampled_steps_averaged"] = int(sampled["steps"].size)
     obs["warnings"] = "; ".join(list(run.get("warnings", [])) + warnings)
-    keys = SHEAR_KEYS if mode == "shear" else EQUILIBRIUM_KEYS
+    keys, exact = (
+        (SHEAR_KEYS, SHEAR_EXACT) if mode == "shear" else (EQUILIBRIUM_KEYS, EQUILIBRIUM_EXACT)
+    )
     ordered = {}
     for k in keys:
         ordered[k] = obs.get(k, math.nan)
-        if k not in EXACT_KEYS:
+        if k not in exact:
             ordered[k + "_err"] = obs.get(k + "_err", math.nan)
     for k, v in obs.items():
         ordered.setdefault(k, v)

@@ -21,18 +21,30 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+# the layout of the per-step series blocks run_steps fills (numba reads these as constants)
+from granular.contracts import (
+    N_SF,
+    N_SI,
+    SF_BC,
+    SF_DISS,
+    SF_KIN,
+    SF_OVL,
+    SF_RES,
+    SF_S,
+    SF_T,
+    SF_TEMP,
+    SI_CAND,
+    SI_COLL,
+    SI_CONT,
+    SI_CONV,
+    SI_ITER,
+    SI_PERS,
+    SI_REB,
+    SI_UPD,
+)
 from granular.lees_edwards import wrap
 from granular.sim.neighbours import build_pairs, carry_over
 from granular.sim.solver import add_violated, find_candidates, solve
-
-# float columns of the per-step series block returned by run_steps
-SF_T, SF_TEMP = 0, 1
-SF_S, SF_BC, SF_KIN = 2, 5, 8  # each followed by xx, yy, xy
-SF_RES, SF_OVL, SF_DISS = 11, 12, 13
-N_SF = 14
-# integer columns
-SI_CAND, SI_CONT, SI_PERS, SI_COLL, SI_ITER, SI_CONV, SI_UPD, SI_REB = range(8)
-N_SI = 8
 
 
 @njit(cache=True)

@@ -13,12 +13,12 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from granular.contracts import NU_MAX
 from granular.errors import UserError
 from granular.lees_edwards import pair_separation
 from granular.sim.neighbours import build_pairs
 
 INFLATE = 1e-3  # relative diameter inflation during the minimisation
-NU_MAX = 0.82
 
 
 def diameters(n: int, polydispersity: float, rng: np.random.Generator) -> np.ndarray:

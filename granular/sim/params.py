@@ -12,8 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
+from granular.contracts import NU_MAX
 from granular.errors import UserError, check_range
-from granular.sim.packing import NU_MAX
 
 # Largest peculiar displacement per step, relative to d, before a run is flagged (issue 6).
 MAX_STEP_DISPLACEMENT = 0.05

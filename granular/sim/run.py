@@ -19,12 +19,13 @@ import numba
 import numpy as np
 
 from granular import __version__
-from granular.sim.engine import (
+from granular.contracts import (
     N_SF,
     SF_DISS,
     SF_OVL,
     SF_RES,
     SF_S,
+    SF_STRESS,
     SF_T,
     SF_TEMP,
     SI_CAND,
@@ -34,8 +35,10 @@ from granular.sim.engine import (
     SI_ITER,
     SI_PERS,
     SI_UPD,
-    Engine,
+    STRESS_COMPONENTS,
+    STRESS_KINDS,
 )
+from granular.sim.engine import Engine
 from granular.sim.packing import box_side, diameters, initial_velocities, random_packing
 from granular.sim.params import MAX_STEP_DISPLACEMENT, RunParams, load_scene
 from granular.sim.progress import DEFAULT_EVERY, Progress
@@ -75,8 +78,8 @@ def _series_columns(step0, ser_f, ser_i, shear_rate):
         "strain": shear_rate * ser_f[:, SF_T],
         "T": ser_f[:, SF_TEMP],
     }
-    for k, kind in ((2, "s"), (5, "bc"), (8, "kin")):
-        for c, comp in enumerate(("xx", "yy", "xy")):
+    for k, kind in zip(SF_STRESS, STRESS_KINDS, strict=True):
+        for c, comp in enumerate(STRESS_COMPONENTS):
             cols[f"sigma_{kind}_{comp}"] = ser_f[:, k + c]
     cols.update(
         n_candidates=ser_i[:, SI_CAND].astype(np.int32),

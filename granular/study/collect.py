@@ -43,40 +43,15 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from granular.contracts import (
+    EQUILIBRIUM_COLUMNS,
+    ESTIMATORS,
+    MODEL_INPUTS,
+    OBSERVABLE_COLUMNS,
+)
 from granular.errors import UserError
 
-# SPEC 8, in order. Keys that are cell parameters or run statistics carry no `_err`.
-CELL_KEYS = [
-    "e", "nu", "dt", "n_grains", "strain", "steps", "T", "n", "chi", "p_s", "s_s", "sxx_s",
-    "p_bc", "s_bc", "sxx_bc", "p_kin", "s_kin", "p0", "eta0", "p_pred", "s_pred_seed",
-    "s_pred_2d", "C_v", "z", "Phi", "Psi", "a_c", "a_c_prime", "a_f", "a_f_prime",
-    "xi_ratio_span", "xi_ratio_chem", "xi_ratio_corr", "lhs_p", "rhs_p", "lhs_s", "rhs_s",
-    "lhs_xx", "rhs_xx", "iterations_mean", "iterations_max", "unconverged_steps",
-    "max_overlap", "wall_s",
-]  # fmt: skip
-NO_ERR = {
-    "e", "nu", "dt", "n_grains", "strain", "steps", "iterations_mean", "iterations_max",
-    "unconverged_steps", "max_overlap", "wall_s",
-}  # fmt: skip
-EQ_KEYS = ["nu", "T", "n", "omega", "chi", "chi_virial", "xi_el_corr", "p_s", "p_kin"]
-EQ_NO_ERR = {"nu"}
-ESTIMATORS = ("span", "chem", "corr")
-MODEL_INPUTS = ("z", "Phi", "Psi", "a_c", "a_c_prime", "a_f", "a_f_prime")
 _MAX_TERMS = 100_000  # cap of the explicit partial sums (L beyond that is a box artefact)
-
-
-def contract_columns(keys: list[str], no_err: set[str]) -> list[str]:
-    """Column names ``key, key_err, ...`` of a table (``_err`` only for averaged keys)."""
-    cols = []
-    for k in keys:
-        cols.append(k)
-        if k not in no_err:
-            cols.append(f"{k}_err")
-    return cols
-
-
-OBSERVABLE_COLUMNS = contract_columns(CELL_KEYS, NO_ERR)
-EQUILIBRIUM_COLUMNS = contract_columns(EQ_KEYS, EQ_NO_ERR)
 
 
 # ---------------------------------------------------------------- the model's sums ----------

@@ -25,21 +25,11 @@ import matplotlib.ticker  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
+from granular.contracts import ESTIMATORS, FIGURES  # noqa: E402
 from granular.errors import UserError  # noqa: E402
 
 PHI_PAPER = 0.83  # the paper's Phi for all (e, nu)
 CV_UNCORRELATED = -0.25  # collision-weighted C_v of uncorrelated Maxwellian velocities
-ESTIMATORS = ("span", "chem", "corr")
-NAMES = (
-    "stress_large_e",
-    "stress_small_e",
-    "polar",
-    "anisotropy",
-    "network",
-    "collapse",
-    "collapse_estimators",
-    "speed_vs_error",
-)
 LARGE_E = (0.92, 0.75, 0.5)
 SMALL_E = (0.25, 0.1, 0.0)
 
@@ -670,10 +660,10 @@ def make_figure(
     xi_estimator: str = "corr",
     xi_threshold: float = 1.25,
 ) -> list[Path]:
-    """Draw figure ``name`` (one of :data:`NAMES`) from the given table paths and write
-    ``out`` (.png) and its .pdf. Returns the written paths."""
-    if name not in NAMES:
-        raise UserError(f"unknown figure {name!r}; one of {', '.join(NAMES)}")
+    """Draw figure ``name`` (one of :data:`granular.contracts.FIGURES`) from the given table
+    paths and write ``out`` (.png) and its .pdf. Returns the written paths."""
+    if name not in FIGURES:
+        raise UserError(f"unknown figure {name!r}; one of {', '.join(FIGURES)}")
     if name in ("stress_large_e", "stress_small_e"):
         obs = read_table(observables, "observables")
         eq = read_table(equilibrium, "equilibrium") if equilibrium else None

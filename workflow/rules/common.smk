@@ -9,6 +9,7 @@ import os
 from pathlib import Path
 
 import granular
+from granular.contracts import FIGURES
 from snakemake.utils import validate
 
 validate(config, schema="../schemas/config.schema.yaml")
@@ -243,17 +244,6 @@ def sim_mem_mb(wildcards):
 
 
 # ---------------------------------------------------------------- targets -------------------
-
-FIGURES = [
-    "stress_large_e",
-    "stress_small_e",
-    "polar",
-    "anisotropy",
-    "network",
-    "collapse",
-    "collapse_estimators",
-    "speed_vs_error",
-]
 
 
 def opt(flag, value):
