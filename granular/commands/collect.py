@@ -54,11 +54,36 @@ def add_arguments(parser) -> None:
         help="speed-vs-error run directories (run.json + observables.json each)",
     )
     parser.add_argument("--out-speed-vs-error", metavar="CSV", help="the speed-vs-error table")
+    # the converged study (issue 12): every run of every cell, base seed and extra seeds
+    parser.add_argument(
+        "--runs",
+        nargs="+",
+        default=[],
+        metavar="RUN",
+        help="run directories (run.json + observables.json) of every (e, nu, dt, seed): "
+        "the dt -> 0 limit and the seed statistics (see granular.study.convergence)",
+    )
+    parser.add_argument("--out-convergence", metavar="CSV", help="dt -> 0 limit per observable")
+    parser.add_argument("--out-convergence-points", metavar="CSV", help="per (cell, dt) points")
+    parser.add_argument("--out-seed-consistency", metavar="CSV", help="seed pairs beyond 2/3 sigma")
+    parser.add_argument("--out-dt-bias", metavar="CSV", help="bias at each dt against dt -> 0")
+    parser.add_argument(
+        "--dt-bias-cells",
+        nargs="+",
+        default=None,
+        metavar="E,NU",
+        help="cells of the dt-bias table (nearest grid cell of each; default every cell)",
+    )
+    parser.add_argument("--out-collapse-limit", metavar="CSV", help="collapse statistics")
 
 
 def main(args) -> int:
-    if not (args.cells or args.sweep):
-        raise UserError("nothing to collect: give --cells and/or --sweep")
+    if not (args.cells or args.sweep or args.runs):
+        raise UserError("nothing to collect: give --cells, --sweep and/or --runs")
+    if args.runs:
+        from granular.study.convergence import write_convergence_tables
+
+        write_convergence_tables(args)
     if args.sweep:
         if not args.out_speed_vs_error:
             raise UserError("--sweep needs --out-speed-vs-error CSV")

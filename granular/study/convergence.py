@@ -1,0 +1,600 @@
+"""The converged study (SPEC 7, issues 12 and 16): seeds, the dt -> 0 limit, and the tables
+built from them.
+
+A *run* is one ``granular simulate`` + ``granular reduce`` of a cell (e, nu) at a time step
+dt with a random seed: a directory holding ``run.json`` and ``observables.json``. The study
+runs every cell at three or more dt and the dense cells at several seeds (at the finest dt);
+this module turns those runs into the limit dt -> 0, per (e, nu) and per observable of
+:data:`FIT_OBSERVABLES`, in three steps.
+
+1. **Error scale from the seeds.** The reduction's standard errors come from block averages
+   of one run (SPEC 4); the study found them 1.5-2x too small (issue 12). Where a cell was
+   run at k >= 2 seeds at one dt, the seeds' scatter measures the true error. For each
+   observable the pooled Birge ratio over every such group,
+
+       R^2 = sum_groups sum_i (x_i - xbar_w)^2 / s_i^2  /  sum_groups (k - 1),
+
+   (xbar_w the inverse-variance weighted mean of the group, s_i the block errors) is 1 in
+   expectation if the block errors are right. Every block error of that observable is then
+   multiplied by ``scale = max(1, R)`` (:func:`error_scale`) -- the same factor for every
+   run, since one run's blocking cannot know it, and never below 1 (a scatter smaller than
+   the block errors is, with 2 dof per cell, most likely chance). Without multi-seed groups
+   the scale is 1.
+
+2. **Seeds of one (e, nu, dt)** (:func:`combine_seeds`). The value is the plain mean of the
+   k seeds (equal weights: the runs have comparable lengths and their block errors are the
+   quantity under suspicion). Its error is
+
+       err = max( sd(x) / sqrt(k),  scale * sqrt(sum_i s_i^2) / k ),
+
+   the larger of the seed-scatter standard error (k - 1 dof: with k = 3 it falls below a
+   third of the truth in about 1 cell in 10) and the scaled block error of the mean. Each
+   guards against the other's failure: a chance-small scatter, or block errors too small
+   for a reason the pooled scale does not capture. With k = 1 it is ``scale * s``.
+
+3. **Richardson extrapolation** (:func:`richardson`). Contact Dynamics resolves a collision
+   up to |u_n| dt early, so its error is first order in dt: a weighted least-squares fit
+   ``y(dt) = y0 + b dt`` (weights 1/err^2) over the dt of the cell; y0 is the limit, its
+   error the fit's covariance (not rescaled by chi^2), and chi^2/dof (dof = n_dt - 2) the
+   test of the first-order form. With three dt, dof = 1: chi^2/dof follows the chi^2_1
+   distribution (p < 0.01 beyond 6.6). Where the first order is rejected a quadratic is
+   needed, which three dt cannot test (it fits exactly): :func:`convergence_tables`
+   reports the count, and ``richardson(..., order=2)`` is there for four dt or more.
+   Two dt give the line through them (dof 0, chi2_dof NaN); one dt gives no limit (NaN).
+
+Tables (``granular collect --runs ... --out-convergence ...``; lists in a CSV cell are
+``;``-joined numbers, ``%.10g``, in increasing dt):
+
+``convergence.csv``  (:data:`CONVERGENCE_COLUMNS`, exactly)
+    one row per (e, nu, observable): ``dt_values`` (the dt that entered the fit),
+    ``values`` (the seed-combined value at each), ``extrapolated``, ``extrapolated_err``,
+    ``chi2_dof``.
+``convergence_points.csv``  (:data:`POINT_COLUMNS`)
+    one row per (e, nu, observable, dt): the seed combination (value, err and its two
+    candidates, n_seeds, the scale), a single run's error, wall time per unit strain, the
+    fit at that dt, the pull (value - fit)/err, and the bias value - extrapolated with its
+    error (the point is one of the fit's inputs: var = err^2 + var(y0) - 2 c err^2, c the
+    point's coefficient in y0).
+``seed_consistency.csv``  (:data:`SEED_COLUMNS`)
+    per observable: how often two seeds of one (e, nu, dt) differ by more than 2 and 3
+    sigma, against the expected count, with the raw block errors and with the scaled ones.
+``dt_bias.csv``  (:data:`BIAS_COLUMNS`; issue 16 item 2)
+    for chosen cells and :data:`BIAS_OBSERVABLES`: relative bias at each dt against the
+    limit, its error, the relative statistical error of one run at that dt, wall time per
+    unit strain, and whether the bias is below that statistical error (the dt is enough).
+``collapse_limit.csv``  (:data:`COLLAPSE_STAT_COLUMNS`)
+    statistics of the collapse lhs against rhs, at dt -> 0 and at the finest dt.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from granular.contracts import ESTIMATORS, RHS_PARTS
+from granular.errors import UserError
+from granular.study.collect import collapse_table, read_observables
+
+# Every observable a figure draws (stress figures, anisotropy, network, collapse with each
+# estimator's closed-form rhs, speed vs error). Each is extrapolated on its own: a ratio
+# of two extrapolations equals the extrapolation of the ratio to first order in dt.
+FIT_OBSERVABLES = (
+    "T", "chi", "p_s", "s_s", "sxx_s", "p_bc", "s_bc", "sxx_bc", "p_kin", "s_kin", "p0",
+    "eta0", "p_pred", "s_pred_seed", "s_pred_2d", "C_v", "z", "Phi", "Psi", "a_c",
+    "a_c_prime", "a_f", "a_f_prime", "xi_ratio_span", "xi_ratio_chem", "xi_ratio_corr",
+    "lhs_p", "lhs_s", "lhs_xx", "rhs_p", "rhs_s", "rhs_xx",
+    *(f"rhs_{part}_{est}" for est in ESTIMATORS for part in RHS_PARTS),
+)  # fmt: skip
+# the observables of the dt-bias table and figure (issue 16 item 2)
+BIAS_OBSERVABLES = ("p_s", "s_s", "z", "lhs_p")
+
+CONVERGENCE_COLUMNS = [
+    "e", "nu", "observable", "dt_values", "values", "extrapolated", "extrapolated_err",
+    "chi2_dof",
+]  # fmt: skip
+POINT_COLUMNS = [
+    "e", "nu", "observable", "dt", "n_seeds", "value", "err", "err_seeds", "err_blocks",
+    "error_scale", "err_one_run", "wall_per_strain", "fit", "pull", "bias", "bias_err",
+]  # fmt: skip
+SEED_COLUMNS = [
+    "observable", "n_groups", "n_pairs", "birge_ratio", "error_scale",
+    "n_gt2", "n_gt3", "n_gt2_scaled", "n_gt3_scaled", "expected_gt2", "expected_gt3",
+]  # fmt: skip
+BIAS_COLUMNS = [
+    "e", "nu", "observable", "dt", "wall_per_strain", "value", "extrapolated", "rel_bias",
+    "rel_bias_err", "rel_err_one_run", "enough",
+]  # fmt: skip
+COLLAPSE_STAT_COLUMNS = [
+    "version", "part", "estimator", "n_cells", "n_shown", "frac_within_factor_2",
+    "median_log10_lhs_over_rhs", "n_within_2sigma",
+]  # fmt: skip
+
+P_GT2 = math.erfc(2.0 / math.sqrt(2.0))  # P(|N(0,1)| > 2) = 0.0455
+P_GT3 = math.erfc(3.0 / math.sqrt(2.0))  # P(|N(0,1)| > 3) = 0.0027
+FIRST_ORDER_REJECT_P = 0.01  # chi^2 p-value below which the first-order fit is rejected
+
+
+# ---------------------------------------------------------------- fits --------------------
+
+
+@dataclass
+class Fit:
+    """A weighted polynomial fit y(dt) = sum_k beta_k dt^k, extrapolated to dt = 0.
+
+    ``extrapolated`` = beta_0 and ``err`` its standard error (from the covariance, not
+    rescaled by chi^2); ``slope`` = beta_1 (NaN for order 0); ``chi2`` and ``dof`` = n -
+    order - 1 (``chi2_dof`` NaN when dof = 0); ``coef`` the weights c_i with beta_0 =
+    sum_i c_i y_i, shape (n,), for the covariance of a point with the limit."""
+
+    extrapolated: float
+    err: float
+    slope: float
+    chi2: float
+    dof: int
+    coef: np.ndarray
+    order: int
+    higher: tuple = ()  # beta_2, beta_3, ... of a fit above first order
+
+    @property
+    def chi2_dof(self) -> float:
+        return self.chi2 / self.dof if self.dof > 0 else math.nan
+
+    @property
+    def p_value(self) -> float:
+        """Probability of a chi^2 this large or larger if the model holds (NaN at dof 0)."""
+        if self.dof <= 0 or not math.isfinite(self.chi2):
+            return math.nan
+        from scipy.stats import chi2
+
+        return float(chi2.sf(self.chi2, self.dof))
+
+    def __call__(self, dt) -> np.ndarray:
+        """The fitted y at ``dt`` (NaN where the fit has no slope and dt != 0)."""
+        dt = np.asarray(dt, float)
+        if self.order == 0:
+            return np.full(dt.shape, self.extrapolated)
+        rest = sum(c * dt ** (k + 2) for k, c in enumerate(self.higher))
+        return self.extrapolated + self.slope * dt + rest
+
+
+_NAN_FIT = Fit(math.nan, math.nan, math.nan, math.nan, 0, np.zeros(0), 1)
+
+
+def richardson(dt, y, err, order: int = 1) -> Fit:
+    """Extrapolate y(dt) to dt = 0 by a weighted least-squares polynomial of ``order`` in dt.
+
+    ``dt``, ``y``, ``err``: arrays of shape (n,), dt > 0. Points with a non-finite y are
+    dropped. With every err finite and > 0 the fit is weighted by 1/err^2 and beta_0's
+    error is sqrt(Cov_00) with Cov = (A^T W A)^-1 (A the Vandermonde matrix 1, dt, ...);
+    chi^2 = sum ((y - fit)/err)^2. If some err is missing or 0 and the y differ, the fit is
+    unweighted and its errors NaN; identical y give that value with error 0 (a quantity
+    clipped to a bound at every dt, e.g. rhs = 0 where xi/xi_el <= 1). Fewer than
+    order + 1 points: the fit drops to the highest order the points allow (two points: the
+    line through them; one: NaN, as a single dt says nothing of the limit)."""
+    dt, y, err = (np.asarray(a, float).ravel() for a in (dt, y, err))
+    if not dt.shape == y.shape == err.shape:
+        raise ValueError("dt, y and err must have the same length")
+    ok = np.isfinite(dt) & np.isfinite(y)
+    dt, y, err = dt[ok], y[ok], err[ok]
+    n = len(y)
+    if n < 2:
+        return _NAN_FIT
+    order = min(int(order), n - 1)
+    A = np.vander(dt, order + 1, increasing=True)  # columns 1, dt, dt^2, ...
+    weighted = bool(np.all(np.isfinite(err)) and np.all(err > 0))
+    if not weighted and np.all(y == y[0]):
+        coef = np.zeros(n)
+        coef[0] = 1.0
+        return Fit(float(y[0]), 0.0, 0.0, math.nan, n - order - 1, coef, order)
+    w = 1.0 / err**2 if weighted else np.ones(n)
+    AtW = A.T * w
+    cov = np.linalg.inv(AtW @ A)
+    beta = cov @ (AtW @ y)
+    coef = (cov @ AtW)[0]
+    resid = y - A @ beta
+    dof = n - order - 1
+    chi2 = float(np.sum(resid**2 * w)) if weighted else math.nan
+    e0 = math.sqrt(max(cov[0, 0], 0.0)) if weighted else math.nan
+    higher = tuple(float(b) for b in beta[2:])
+    return Fit(float(beta[0]), e0, float(beta[1]), chi2, dof, coef, order, higher)
+
+
+# ---------------------------------------------------------------- seeds -------------------
+
+
+@dataclass
+class SeedMean:
+    """Seeds of one (e, nu, dt) combined (module docstring, step 2)."""
+
+    value: float
+    err: float
+    err_seeds: float  # sd / sqrt(k), NaN for k = 1
+    err_blocks: float  # scale * sqrt(sum s_i^2) / k
+    n: int
+
+
+def combine_seeds(values, errs, scale: float = 1.0) -> SeedMean:
+    """Mean of k seeds' values with error max(seed-scatter SE, scaled block SE of the mean).
+
+    ``values``, ``errs``: shape (k,), the runs' values and block standard errors; non-finite
+    values are dropped, a non-finite error counts as unknown (the block term is then NaN and
+    the seed term alone is used). ``scale`` multiplies the block errors (see
+    :func:`error_scale`)."""
+    x = np.asarray(values, float).ravel()
+    s = np.asarray(errs, float).ravel()
+    ok = np.isfinite(x)
+    x, s = x[ok], s[ok]
+    k = len(x)
+    if k == 0:
+        return SeedMean(math.nan, math.nan, math.nan, math.nan, 0)
+    mean = float(np.mean(x))
+    seed_se = float(np.std(x, ddof=1) / math.sqrt(k)) if k >= 2 else math.nan
+    block_se = float(scale * math.sqrt(np.sum(s**2)) / k) if np.all(np.isfinite(s)) else math.nan
+    cands = [v for v in (seed_se, block_se) if math.isfinite(v)]
+    return SeedMean(mean, max(cands) if cands else math.nan, seed_se, block_se, k)
+
+
+def pair_pulls(values, errs) -> np.ndarray:
+    """(x_i - x_j) / sqrt(s_i^2 + s_j^2) for every pair i < j of one group, shape
+    (k (k - 1) / 2,); pairs with a non-finite value or error, or zero combined error, are
+    left out."""
+    x = np.asarray(values, float).ravel()
+    s = np.asarray(errs, float).ravel()
+    out = []
+    for i in range(len(x)):
+        for j in range(i + 1, len(x)):
+            den = math.hypot(s[i], s[j])
+            if np.isfinite(x[i]) and np.isfinite(x[j]) and np.isfinite(den) and den > 0:
+                out.append((x[i] - x[j]) / den)
+    return np.asarray(out, float)
+
+
+def birge(groups) -> tuple[float, int]:
+    """Pooled chi^2 / dof of the groups' scatter about their weighted means, and the dof.
+
+    ``groups``: iterable of (values, errs), each of shape (k,); groups with fewer than two
+    usable points (finite value, finite error > 0) add nothing. Returns (NaN, 0) without
+    any usable group. Expectation 1 when the errors are the true standard deviations."""
+    chi2, dof = 0.0, 0
+    for values, errs in groups:
+        x = np.asarray(values, float).ravel()
+        s = np.asarray(errs, float).ravel()
+        ok = np.isfinite(x) & np.isfinite(s) & (s > 0)
+        x, s = x[ok], s[ok]
+        if len(x) < 2:
+            continue
+        w = 1.0 / s**2
+        mean = np.sum(w * x) / np.sum(w)
+        chi2 += float(np.sum(w * (x - mean) ** 2))
+        dof += len(x) - 1
+    return (chi2 / dof if dof else math.nan), dof
+
+
+def error_scale(groups) -> float:
+    """The factor applied to every block error: max(1, sqrt(Birge ratio)); 1 without
+    multi-seed groups."""
+    r2, dof = birge(groups)
+    return max(1.0, math.sqrt(r2)) if dof else 1.0
+
+
+# ---------------------------------------------------------------- reading runs -------------
+
+
+def _load_json(path: Path) -> dict:
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise UserError(f"{str(path)!r} is not readable JSON ({type(exc).__name__})") from None
+    if not isinstance(data, dict):
+        raise UserError(f"{str(path)!r} does not hold a JSON object")
+    return data
+
+
+def read_runs(dirs) -> pd.DataFrame:
+    """One row per run directory (``run.json`` + ``observables.json``): e, nu, dt, seed,
+    wall_per_strain (wall_s over the strain run [s]), every scalar of observables.json, the
+    closed-form rhs of every xi estimator (``rhs_<part>_<est>`` and ``_err``, from
+    :func:`granular.study.collect.collapse_table`), and ``path``.
+
+    Raises :class:`UserError` naming a directory without either file."""
+    rows = []
+    for d in map(Path, dirs):
+        obs_path, run_path = d / "observables.json", d / "run.json"
+        for f in (obs_path, run_path):
+            if not f.is_file():
+                raise UserError(f"run {str(d)!r} has no {f.name}")
+        row = read_observables(obs_path)
+        run = _load_json(run_path)
+        params = run.get("params", {}) if isinstance(run.get("params"), dict) else {}
+        for k in ("e", "nu", "dt"):
+            if not math.isfinite(float(row.get(k, math.nan))) and k in params:
+                row[k] = float(params[k])
+        row["seed"] = int(params.get("seed", 0))
+        steps = float(run.get("steps", math.nan))
+        strain = steps * float(row["dt"]) * float(params.get("shear_rate", 1.0))
+        wall = float(run.get("wall_s", math.nan))
+        row["wall_per_strain"] = wall / strain if strain > 0 else math.nan
+        rows.append(row)
+    if not rows:
+        raise UserError("no runs given")
+    df = pd.DataFrame(rows)
+    # the reduction's rhs per estimator where it wrote them, else collect's recomputation
+    rhs = collapse_table(df)
+    for part in RHS_PARTS:
+        for est in ESTIMATORS:
+            for c in (f"rhs_{part}_{est}", f"rhs_{part}_{est}_err"):
+                df[c] = rhs[c].to_numpy()
+    return df
+
+
+# ---------------------------------------------------------------- tables ------------------
+
+
+def _num(df: pd.DataFrame, name: str) -> np.ndarray:
+    if name in df.columns:
+        return pd.to_numeric(df[name], errors="coerce").to_numpy(dtype=float)
+    return np.full(len(df), np.nan)
+
+
+def _join(xs) -> str:
+    return ";".join(f"{float(x):.10g}" for x in xs)
+
+
+def split_list(text) -> np.ndarray:
+    """A ``;``-joined list cell of convergence.csv back to a float array (empty -> shape (0,))."""
+    if text is None or (isinstance(text, float) and math.isnan(text)) or str(text) == "":
+        return np.zeros(0)
+    return np.array([float(v) for v in str(text).split(";")])
+
+
+def _groups(runs: pd.DataFrame, key: str):
+    """(values, block errors) of each (e, nu, dt) with two or more runs."""
+    for _, sub in runs.groupby(["e", "nu", "dt"]):
+        if len(sub) >= 2:
+            yield _num(sub, key), _num(sub, f"{key}_err")
+
+
+def error_scales(runs: pd.DataFrame, observables=FIT_OBSERVABLES) -> dict[str, float]:
+    """:func:`error_scale` of every observable from the multi-seed groups of ``runs``."""
+    return {k: error_scale(_groups(runs, k)) for k in observables}
+
+
+def convergence_tables(runs: pd.DataFrame, observables=FIT_OBSERVABLES):
+    """(convergence, points) tables of the runs (module docstring; columns
+    :data:`CONVERGENCE_COLUMNS`, :data:`POINT_COLUMNS`), rows sorted by e, nu, observable
+    (and dt). An observable absent from every run is skipped."""
+    observables = [k for k in observables if k in runs.columns]
+    scales = error_scales(runs, observables)
+    conv, points = [], []
+    for (e, nu), cell in runs.groupby(["e", "nu"]):
+        for key in observables:
+            pts = []
+            for dt, sub in cell.groupby("dt"):
+                m = combine_seeds(_num(sub, key), _num(sub, f"{key}_err"), scales[key])
+                one = scales[key] * np.nanmean(_num(sub, f"{key}_err"))
+                wall = np.nanmean(_num(sub, "wall_per_strain"))
+                pts.append((float(dt), m, float(one), float(wall)))
+            dts = np.array([p[0] for p in pts])
+            ys = np.array([p[1].value for p in pts])
+            es = np.array([p[1].err for p in pts])
+            fit = richardson(dts, ys, es)
+            used = np.isfinite(ys)
+            conv.append({
+                "e": e, "nu": nu, "observable": key,
+                "dt_values": _join(dts[used]), "values": _join(ys[used]),
+                "extrapolated": fit.extrapolated, "extrapolated_err": fit.err,
+                "chi2_dof": fit.chi2_dof,
+            })  # fmt: skip
+            coef = np.zeros(len(pts))
+            if fit.coef.size:
+                coef[used] = fit.coef
+            for i, (dt, m, one, wall) in enumerate(pts):
+                fv = float(fit(dt)) if math.isfinite(fit.extrapolated) else math.nan
+                var_b = m.err**2 + fit.err**2 - 2 * coef[i] * m.err**2
+                points.append({
+                    "e": e, "nu": nu, "observable": key, "dt": dt, "n_seeds": m.n,
+                    "value": m.value, "err": m.err, "err_seeds": m.err_seeds,
+                    "err_blocks": m.err_blocks, "error_scale": scales[key],
+                    "err_one_run": one, "wall_per_strain": wall, "fit": fv,
+                    "pull": (m.value - fv) / m.err if m.err > 0 else math.nan,
+                    "bias": m.value - fit.extrapolated,
+                    "bias_err": math.sqrt(var_b) if var_b >= 0 else math.nan,
+                })  # fmt: skip
+    conv_df = pd.DataFrame(conv, columns=CONVERGENCE_COLUMNS)
+    pts_df = pd.DataFrame(points, columns=POINT_COLUMNS)
+    return conv_df, pts_df
+
+
+def first_order_rejected(conv: pd.DataFrame, p: float = FIRST_ORDER_REJECT_P) -> pd.DataFrame:
+    """Rows of convergence.csv whose first-order fit has a chi^2 p-value below ``p``
+    (dof = number of dt - 2): there the data ask for a higher order."""
+    from scipy.stats import chi2
+
+    keep = []
+    for row in conv.to_dict("records"):
+        dof = len(split_list(row["dt_values"])) - 2
+        c = float(row["chi2_dof"])
+        keep.append(dof > 0 and math.isfinite(c) and chi2.sf(c * dof, dof) < p)
+    return conv[np.array(keep, bool)] if len(conv) else conv
+
+
+def seed_consistency_table(runs: pd.DataFrame, observables=FIT_OBSERVABLES) -> pd.DataFrame:
+    """Per observable: pairs of seeds of one (e, nu, dt) that differ by more than 2 and 3
+    sigma, with the block errors as reduced (``n_gt2``, ``n_gt3``) and scaled by
+    :func:`error_scale` (``_scaled``), against the expected counts n_pairs P(|N| > 2) and
+    n_pairs P(|N| > 3) of correct Gaussian errors (pairs of one group share a run, so the
+    counts are not independent, but their expectation is still this)."""
+    rows = []
+    for key in observables:
+        if key not in runs.columns:
+            continue
+        groups = list(_groups(runs, key))
+        pulls = [pair_pulls(x, s) for x, s in groups]
+        z = np.abs(np.concatenate(pulls)) if pulls else np.zeros(0)
+        r2, _ = birge(groups)
+        scale = error_scale(groups)
+        rows.append({
+            "observable": key, "n_groups": len(groups), "n_pairs": len(z),
+            "birge_ratio": math.sqrt(r2) if math.isfinite(r2) else math.nan,
+            "error_scale": scale, "n_gt2": int(np.sum(z > 2)), "n_gt3": int(np.sum(z > 3)),
+            "n_gt2_scaled": int(np.sum(z / scale > 2)),
+            "n_gt3_scaled": int(np.sum(z / scale > 3)),
+            "expected_gt2": len(z) * P_GT2, "expected_gt3": len(z) * P_GT3,
+        })  # fmt: skip
+    return pd.DataFrame(rows, columns=SEED_COLUMNS)
+
+
+def dt_bias_table(points: pd.DataFrame, cells=None, observables=BIAS_OBSERVABLES) -> pd.DataFrame:
+    """The dt part of speed against error (issue 16 item 2): for each cell (e, nu) of
+    ``cells`` (all when None; the nearest grid cell of each requested one) and observable,
+    one row per dt: the relative bias (value - limit)/|limit| and its error, the relative
+    error of one run at that dt (what a default, single-seed run can resolve), wall time per
+    unit strain, and ``enough`` = |rel_bias| < rel_err_one_run."""
+    if points.empty:
+        return pd.DataFrame(columns=BIAS_COLUMNS)
+    have = points[["e", "nu"]].drop_duplicates().to_numpy(float)
+    if cells is None:
+        chosen = [tuple(c) for c in have]
+    else:
+        chosen = []
+        for e, nu in cells:
+            d = (have[:, 0] - float(e)) ** 2 + (have[:, 1] - float(nu)) ** 2
+            c = tuple(have[int(np.argmin(d))])
+            if c not in chosen:
+                chosen.append(c)
+    rows = []
+    for e, nu in chosen:
+        cell = points[np.isclose(points["e"], e) & np.isclose(points["nu"], nu)]
+        for key in observables:
+            sub = cell[cell["observable"] == key].sort_values("dt")
+            for r in sub.to_dict("records"):
+                lim = r["value"] - r["bias"]
+                den = abs(lim) if lim else math.nan
+                rb, rbe = r["bias"] / den, r["bias_err"] / den
+                one = r["err_one_run"] / den
+                rows.append({
+                    "e": e, "nu": nu, "observable": key, "dt": r["dt"],
+                    "wall_per_strain": r["wall_per_strain"], "value": r["value"],
+                    "extrapolated": lim, "rel_bias": rb, "rel_bias_err": rbe,
+                    "rel_err_one_run": one,
+                    "enough": bool(math.isfinite(rb) and abs(rb) < one),
+                })  # fmt: skip
+    return pd.DataFrame(rows, columns=BIAS_COLUMNS)
+
+
+def limit_and_finest(conv: pd.DataFrame, points: pd.DataFrame, keys) -> dict[str, pd.DataFrame]:
+    """Wide tables, one row per (e, nu), columns ``<key>`` and ``<key>_err`` for ``keys``:
+    ``"dt -> 0"`` from the extrapolation, ``"finest dt"`` from the seed-combined points at
+    each cell's smallest dt (with a ``dt`` column)."""
+    lim = conv[conv["observable"].isin(keys)]
+    a = lim.pivot_table(index=["e", "nu"], columns="observable", values="extrapolated")
+    ae = lim.pivot_table(index=["e", "nu"], columns="observable", values="extrapolated_err")
+    pts = points[points["observable"].isin(keys)]
+    if len(pts):
+        fine = pts.loc[pts.groupby(["e", "nu", "observable"])["dt"].idxmin()]
+    else:
+        fine = pts
+    b = fine.pivot_table(index=["e", "nu"], columns="observable", values="value")
+    be = fine.pivot_table(index=["e", "nu"], columns="observable", values="err")
+    out = {}
+    for name, v, ve in (("dt -> 0", a, ae), ("finest dt", b, be)):
+        v.columns.name = ve.columns.name = None
+        df = pd.concat([v, ve.add_suffix("_err")], axis=1).reset_index() if len(v) else v
+        for k in keys:
+            for c in (k, f"{k}_err"):
+                if c not in df.columns:
+                    df[c] = np.nan
+        out[name] = df
+    if len(fine):
+        dts = fine.groupby(["e", "nu"])["dt"].min().reset_index()
+        out["finest dt"] = out["finest dt"].merge(dts, on=["e", "nu"], how="left")
+    return out
+
+
+def collapse_statistics(conv: pd.DataFrame, points: pd.DataFrame, estimator: str) -> pd.DataFrame:
+    """Statistics of the collapse (SPEC 6) at dt -> 0 and at the finest dt, per part (p, s,
+    xx), lhs against the closed-form rhs of ``estimator``: cells with both finite, shown
+    (both > 0, the log plot), fraction of the shown within a factor 2, median of
+    log10(lhs/rhs) over the shown, and cells whose lhs - rhs is within 2 combined sigma."""
+    if estimator not in ESTIMATORS:
+        raise UserError(f"xi estimator {estimator!r} is not one of {', '.join(ESTIMATORS)}")
+    keys = [f"lhs_{p}" for p in RHS_PARTS] + [f"rhs_{p}_{estimator}" for p in RHS_PARTS]
+    rows = []
+    for version, df in limit_and_finest(conv, points, keys).items():
+        for part in RHS_PARTS:
+            lhs, le = _num(df, f"lhs_{part}"), _num(df, f"lhs_{part}_err")
+            rhs, re_ = _num(df, f"rhs_{part}_{estimator}"), _num(df, f"rhs_{part}_{estimator}_err")
+            fin = np.isfinite(lhs) & np.isfinite(rhs)
+            pos = fin & (lhs > 0) & (rhs > 0)
+            ratio = np.log10(lhs[pos] / rhs[pos]) if pos.any() else np.zeros(0)
+            sig = np.hypot(np.nan_to_num(le), np.nan_to_num(re_))
+            rows.append({
+                "version": version, "part": part, "estimator": estimator,
+                "n_cells": int(fin.sum()), "n_shown": int(pos.sum()),
+                "frac_within_factor_2": float(np.mean(np.abs(ratio) < math.log10(2)))
+                if len(ratio) else math.nan,
+                "median_log10_lhs_over_rhs": float(np.median(ratio)) if len(ratio) else math.nan,
+                "n_within_2sigma": int(np.sum(fin & (np.abs(lhs - rhs) <= 2 * sig))),
+            })  # fmt: skip
+    return pd.DataFrame(rows, columns=COLLAPSE_STAT_COLUMNS)
+
+
+# ---------------------------------------------------------------- the command --------------
+
+
+def parse_cells(specs) -> list[tuple[float, float]]:
+    """``["0.5,0.7", ...]`` -> [(0.5, 0.7), ...]; :class:`UserError` naming a bad entry."""
+    out = []
+    for s in specs:
+        parts = str(s).split(",")
+        try:
+            if len(parts) != 2:
+                raise ValueError
+            out.append((float(parts[0]), float(parts[1])))
+        except ValueError:
+            raise UserError(f"cell {s!r} is not of the form E,NU (e.g. 0.5,0.7)") from None
+    return out
+
+
+def write_convergence_tables(args) -> None:
+    """``granular collect --runs RUN... --out-convergence CSV [...]``: read the runs, write
+    every table asked for (module docstring), print a summary (the scales, the first-order
+    fits the data reject). Every input is read and checked before anything is written."""
+    from granular.study.collect import write_csv
+
+    if not args.out_convergence:
+        raise UserError("--runs needs --out-convergence CSV")
+    cells = parse_cells(args.dt_bias_cells) if args.dt_bias_cells else None
+    runs = read_runs(args.runs)
+    conv, pts = convergence_tables(runs)
+    tables = [(args.out_convergence, conv)]
+    if args.out_convergence_points:
+        tables.append((args.out_convergence_points, pts))
+    if args.out_seed_consistency:
+        tables.append((args.out_seed_consistency, seed_consistency_table(runs)))
+    if args.out_dt_bias:
+        tables.append((args.out_dt_bias, dt_bias_table(pts, cells)))
+    if args.out_collapse_limit:
+        tables.append((args.out_collapse_limit, collapse_statistics(conv, pts, args.xi_estimator)))
+    for path, df in tables:
+        write_csv(df, path)
+        print(f"{path}: {len(df)} rows")
+    n_cells = len(runs.groupby(["e", "nu"]))
+    multi = sum(len(s) >= 2 for _, s in runs.groupby(["e", "nu", "dt"]))
+    print(f"{len(runs)} runs, {n_cells} cells, {multi} (e, nu, dt) with several seeds")
+    scales = pts.drop_duplicates("observable").set_index("observable")["error_scale"]
+    big = scales[scales > 1.0].sort_values(ascending=False)
+    if len(big):
+        print("block errors scaled by the seeds' scatter: "
+              + ", ".join(f"{k} x{v:.2f}" for k, v in big.head(8).items()))  # fmt: skip
+    bad = first_order_rejected(conv)
+    fitted = int(np.sum([len(split_list(x)) >= 3 for x in conv["dt_values"]]))
+    print(
+        f"first-order dt fits rejected (chi^2 p < {FIRST_ORDER_REJECT_P:g}): {len(bad)} of "
+        f"{fitted} with >= 3 dt; there a quadratic would be needed, which needs >= 4 dt"
+    )
