@@ -1,8 +1,11 @@
 """Thin command line: ``granular <command> ...`` (SPEC section 8).
 
 Each command lives in ``granular.commands.<module>`` and provides ``add_arguments(parser)``
-and ``main(args) -> int``. User errors (:class:`granular.errors.UserError`) are printed as one
-line on stderr with exit status 2 and no traceback.
+and ``main(args) -> int``. Only the module of the command being run is imported (and
+``granular --help`` imports none), so the parser never pulls in numba, pyarrow or pandas:
+the commands import those inside ``main``. Exit statuses (``granular.errors``): 0 success,
+2 bad input (:class:`granular.errors.UserError`, printed as one line on stderr, no
+traceback), 3 a failed run, 130/143 stopped by SIGINT/SIGTERM.
 """
 
 from __future__ import annotations
@@ -12,7 +15,7 @@ import importlib
 import sys
 
 from granular import __version__
-from granular.errors import UserError
+from granular.errors import EXIT_SIGNAL, EXIT_USER, UserError
 
 # name -> (module, one-line help)
 COMMANDS = {
@@ -20,39 +23,53 @@ COMMANDS = {
     "reduce": ("granular.commands.reduce", "reduce one cell's tables to observables.json"),
     "collect": ("granular.commands.collect", "collect observables of many cells into tables"),
     "plot": ("granular.commands.plot", "draw one of the study's figures"),
+    "export": ("granular.commands.export", "export a cell's tables for other programs"),
 }
 
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # one line, exit 2, like UserError
-        self.exit(2, f"{self.prog}: error: {message}\n")
+        self.exit(EXIT_USER, f"{self.prog}: error: {message}\n")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def _command_module(name: str):
+    """The module of command ``name``, or None where it is not installed (e.g. export)."""
+    modname = COMMANDS[name][0]
+    try:
+        return importlib.import_module(modname)
+    except ModuleNotFoundError as exc:
+        if exc.name != modname:  # a missing dependency is an error, not a missing command
+            raise
+        return None
+
+
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The parser; with ``only``, the options of that command alone are built (the other
+    commands are listed, their modules not imported)."""
     parser = _Parser(prog="granular", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action="version", version=f"granular {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
-    for name, (modname, helptext) in COMMANDS.items():
-        try:
-            mod = importlib.import_module(modname)
-        except ModuleNotFoundError as exc:
-            if exc.name != modname:  # a missing dependency is an error, not a missing command
-                raise
+    for name, (_, helptext) in COMMANDS.items():
+        mod = _command_module(name) if name == only else None
+        if name == only and mod is None:
             continue
-        p = sub.add_parser(name, help=helptext, description=mod.__doc__)
-        mod.add_arguments(p)
-        p.set_defaults(_main=mod.main)
+        p = sub.add_parser(name, help=helptext, description=mod.__doc__ if mod else None)
+        if mod is not None:
+            mod.add_arguments(p)
+            p.set_defaults(_main=mod.main)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    only = next((a for a in argv if not a.startswith("-")), None)
+    parser = build_parser(only if only in COMMANDS else None)
     args = parser.parse_args(argv)
     try:
         return int(args._main(args) or 0)
     except UserError as exc:
         print(f"granular {args.command}: error: {exc}", file=sys.stderr)
-        return 2
+        return EXIT_USER
     except KeyboardInterrupt:
         print(f"granular {args.command}: interrupted", file=sys.stderr)
-        return 130
+        return EXIT_SIGNAL["SIGINT"]

@@ -1,4 +1,15 @@
-"""User-facing errors: one line, non-zero exit, no traceback (see ``granular.cli``)."""
+"""User-facing errors: one line, non-zero exit, no traceback (see ``granular.cli``).
+
+Exit statuses of every command: 0 success, 2 bad input (:class:`UserError`: a value out of
+range, a missing, foreign or unwritable file; nothing is written), 3 the run itself failed
+(``granular simulate``: a blow-up, a stalled solver, a full disk; the last checkpoint is
+kept), 130 / 143 stopped by SIGINT / SIGTERM (``granular simulate`` writes a checkpoint
+first; ``--resume`` continues it).
+"""
+
+EXIT_USER = 2
+EXIT_FAILED = 3
+EXIT_SIGNAL = {"SIGINT": 130, "SIGTERM": 143}
 
 
 class UserError(Exception):
@@ -12,10 +23,11 @@ class UserError(Exception):
 def check_range(name: str, value, lo=None, hi=None, lo_open=False, hi_open=False):
     """Raise :class:`UserError` unless ``lo <= value <= hi`` (open ends as flagged).
 
-    Returns ``value`` so it can be used inline.
+    A missing bound is infinite and open: infinities and NaN are never in range. Returns
+    ``value`` so it can be used inline.
     """
     bad = False
-    if value is None or value != value:  # None or NaN
+    if value is None or value != value or value in (float("inf"), float("-inf")):
         bad = True
     else:
         if lo is not None and (value < lo or (lo_open and value == lo)):

@@ -11,8 +11,10 @@ SPEC section 3. Three tables per cell:
 
 Every file carries key/value metadata ``granular.schema`` (:data:`SCHEMA_VERSION`),
 ``granular.version``, ``granular.threads`` and ``granular.sim.params`` (JSON of the run
-parameters). Files are written to ``<name>.parquet.part`` and renamed on a clean close, so a
-killed run never leaves a file that looks complete.
+parameters), and ``granular.run_id`` (the run identity, also in ``run.json``: a fresh
+random hex string per run, kept across ``--resume``, so tables of different runs are never
+mixed up, whatever their parameters). Files are written to ``<name>.parquet.part`` and
+renamed on a clean close, so a killed run never leaves a file that looks complete.
 """
 
 from __future__ import annotations
@@ -89,14 +91,26 @@ SCHEMAS = {"contacts": CONTACTS, "grains": GRAINS, "series": SERIES}
 _DICT_COLUMNS = {"contacts": ["i", "j", "image"], "grains": ["i"], "series": []}
 
 
-def file_metadata(params: dict, threads: int) -> dict[bytes, bytes]:
-    """Key/value metadata stored in every table of a run."""
-    return {
+def file_metadata(params: dict, threads: int, run_id: str | None = None) -> dict[bytes, bytes]:
+    """Key/value metadata stored in every table of a run (``run_id``: see the module doc)."""
+    meta = {
         b"granular.schema": SCHEMA_VERSION.encode(),
         b"granular.version": __version__.encode(),
         b"granular.threads": str(int(threads)).encode(),
         b"granular.sim.params": json.dumps(params, sort_keys=True, default=float).encode(),
     }
+    if run_id is not None:
+        meta[RUN_ID_KEY] = str(run_id).encode()
+    return meta
+
+
+RUN_ID_KEY = b"granular.run_id"
+
+
+def table_run_id(pf: pq.ParquetFile) -> str | None:
+    """The run identity stored in a table's metadata (None for tables written before it)."""
+    v = (pf.schema_arrow.metadata or {}).get(RUN_ID_KEY)
+    return None if v is None else v.decode()
 
 
 class TableWriter:

@@ -2,90 +2,56 @@
 
 Sheared cell: --e, --nu, --dt (stress in m gamma_dot^2). --shear-rate 0 makes an unsheared
 run of duration --time (time unit d/sqrt(T0)): with --e 1 the elastic equilibrium run, with
---e < 1 homogeneous cooling. --scene FILE starts from a hand-made state (SPEC 8).
+--e < 1 homogeneous cooling. --scene FILE starts from a hand-made state (SPEC 8). Units: d =
+mean diameter, tau = time unit (1/gamma_dot sheared, d/sqrt(T0) unsheared). Exit status: 0
+done, 2 bad input, 3 the run failed, 130/143 stopped by SIGINT/SIGTERM (checkpoint written;
+--resume continues).
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+from dataclasses import MISSING, fields
 
-from granular.contracts import NU_MAX
-from granular.errors import UserError, check_range
-from granular.sim.params import RunParams
+from granular.errors import EXIT_FAILED, EXIT_SIGNAL, UserError, check_range
+from granular.sim.params import RunParams, range_text
 
-_D = RunParams()
+# options of the command that are not run parameters (they do not change the run)
+PROGRESS_EVERY = 10.0  # = granular.sim.progress.DEFAULT_EVERY (not imported: needs numpy)
+
+
+def flag(name: str) -> str:
+    """Command-line flag of a RunParams field: ``n_grains`` -> ``--n-grains``."""
+    return "--" + name.replace("_", "-")
+
+
+def _help(f) -> str:
+    m = f.metadata
+    parts = [m["help"]]
+    extra = []
+    if m["type"] is float:
+        extra.append("dimensionless" if m["unit"] == "1" else f"unit {m['unit']}")
+    rng = range_text(f)
+    if rng:
+        extra.append(f"valid {rng}")
+    default = m["cli_default"] if m["cli_default"] is not None else f.default
+    if default is not MISSING:
+        extra.append(f"default {'none' if default is None else default}")
+    return parts[0] + ("; " + ", ".join(extra) if extra else "")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--e", type=float, help="normal restitution coefficient, [0, 1]")
-    p.add_argument("--nu", type=float, help=f"packing fraction, (0, {NU_MAX}]")
-    p.add_argument("--dt", type=float, help="time step (units 1/gamma_dot or d/sqrt(T0))")
-    p.add_argument("--out", required=True, help="output directory")
-    p.add_argument("--n-grains", type=int, default=_D.n_grains, help="number of disks")
-    p.add_argument(
-        "--shear-rate", type=float, default=_D.shear_rate, help="gamma_dot (0: unsheared)"
-    )
-    p.add_argument("--strain", type=float, default=_D.strain, help="total strain (sheared)")
-    p.add_argument(
-        "--transient",
-        type=float,
-        default=_D.transient,
-        help="strain (sheared) or time (unsheared) discarded before sampling",
-    )
-    p.add_argument("--time", type=float, default=None, help="duration of an unsheared or scene run")
-    p.add_argument(
-        "--T0",
-        type=float,
-        default=_D.T0,
-        help="initial granular temperature (unsheared; sheared: T0 (gamma_dot d)^2)",
-    )
-    p.add_argument("--seed", type=int, default=_D.seed, help="random seed")
-    p.add_argument("--tol", type=float, default=_D.tol, help="solver tolerance (dimensionless)")
-    p.add_argument("--max-iter", type=int, default=_D.max_iter, help="Gauss-Seidel sweep cap")
-    p.add_argument(
-        "--sample-every",
-        type=float,
-        default=_D.sample_every,
-        help="time between sampled steps for contacts/grains tables",
-    )
-    p.add_argument(
-        "--polydispersity",
-        type=float,
-        default=_D.polydispersity,
-        help="half-width of the diameter distribution, [0, 0.5)",
-    )
-    p.add_argument("--scene", default=None, help="JSON initial state (SPEC 8)")
-    p.add_argument(
-        "--threads", type=int, default=None, help="numba threads (default NUMBA_NUM_THREADS or 1)"
-    )
-    p.add_argument("--skin", type=float, default=_D.skin, help="Verlet skin (d)")
-    p.add_argument(
-        "--omega",
-        type=float,
-        default=_D.omega,
-        help="over-relaxation of large clusters' Gauss-Seidel sweeps, (0, 2)",
-    )
-
-    p.add_argument(
-        "--checkpoint-every",
-        type=float,
-        default=_D.checkpoint_every,
-        help="time between checkpoints (and table segments)",
-    )
-    p.add_argument(
-        "--target-error",
-        type=float,
-        default=None,
-        help="stop once the relative standard errors of p_s and s_s are below this "
-        "(checked every --checkpoint-every; --strain is then the maximum)",
-    )
-    p.add_argument(
-        "--min-strain",
-        type=float,
-        default=_D.min_strain,
-        help="with --target-error: least strain averaged after the transient",
-    )
+    """One option per :class:`RunParams` field (flag, type, default, unit, range, help from the
+    field's metadata), plus --out, --resume and --progress-every."""
+    p.add_argument("--out", required=True, metavar="DIR", help="output directory (required)")
+    for f in fields(RunParams):
+        m = f.metadata
+        kw = dict(type=m["type"], help=_help(f), dest=f.name)
+        if m["metavar"]:
+            kw["metavar"] = m["metavar"]
+        # every default is None on the command line: a flag not given keeps the field's default
+        p.add_argument(flag(f.name), default=None, **kw)
     p.add_argument(
         "--resume",
         action="store_true",
@@ -94,57 +60,48 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--progress-every",
         type=float,
-        default=10.0,
+        default=PROGRESS_EVERY,
         metavar="SECONDS",
         help="wall seconds between progress lines on stderr (0: none; default %(default)s)",
     )
 
 
-def main(args) -> int:
-    import os
+def params_from_args(args) -> RunParams:
+    """The RunParams of the command line: every field given on it, the others default."""
+    given = {f.name: getattr(args, f.name) for f in fields(RunParams)}
+    given = {k: v for k, v in given.items() if v is not None}
+    if "threads" not in given:
+        import os
 
-    threads = args.threads
-    if threads is None:
-        threads = int(os.environ.get("NUMBA_NUM_THREADS", "1"))
-    params = RunParams(
-        e=args.e,
-        nu=args.nu,
-        dt=args.dt,
-        n_grains=args.n_grains,
-        shear_rate=args.shear_rate,
-        strain=args.strain,
-        transient=args.transient,
-        time=args.time,
-        T0=args.T0,
-        seed=args.seed,
-        tol=args.tol,
-        max_iter=args.max_iter,
-        sample_every=args.sample_every,
-        polydispersity=args.polydispersity,
-        scene=args.scene,
-        threads=threads,
-        skin=args.skin,
-        omega=args.omega,
-        checkpoint_every=args.checkpoint_every,
-        target_error=args.target_error,
-        min_strain=args.min_strain,
-    )
+        env = os.environ.get("NUMBA_NUM_THREADS", "1")
+        try:
+            given["threads"] = int(env)
+        except ValueError:
+            raise UserError(f"NUMBA_NUM_THREADS = {env!r} must be an integer >= 1") from None
+    return RunParams(**given)
+
+
+def main(args) -> int:
+    params = params_from_args(args)
     params.validate()  # before anything is written
     check_range("progress_every", args.progress_every, 0.0, None)
     import numba
 
-    if threads > numba.config.NUMBA_NUM_THREADS:
+    if params.threads > numba.config.NUMBA_NUM_THREADS:
         raise UserError(
-            f"threads = {threads} is out of range; "
+            f"threads = {params.threads} is out of range; "
             f"valid range is [1, {numba.config.NUMBA_NUM_THREADS}]"
         )
-    from granular.sim.run import SimulationError, simulate
+    from granular.sim.run import Interrupted, SimulationError, simulate
 
     try:
         run = simulate(params, args.out, resume=args.resume, progress_every=args.progress_every)
     except SimulationError as exc:
         print(f"granular simulate: error: {exc}", file=sys.stderr)
-        return 3
+        return EXIT_FAILED
+    except Interrupted as exc:
+        print(f"granular simulate: {exc}", file=sys.stderr)
+        return EXIT_SIGNAL[exc.signame]
     s = run["solver"]
     print(
         f"granular simulate: {run['steps']} steps in {run['wall_s']:.1f} s, "
