@@ -9,7 +9,15 @@ The *image index* of grain j seen from grain i is the k in {-1, 0, +1} such that
 copy of j; its velocity is ``(vx_j + k gamma_dot L, vy_j)``. With ``gamma_dot = 0`` this is
 plain periodic boundaries.
 
-The numba kernels here are inlined into the engine; the numpy versions serve the reductions.
+This module is the one place these are written. Each comes in a numba form (scalars, inlined
+into the kernels of ``granular.sim``) and a numpy form (arrays: the Python side of the engine,
+the initial state, the scene check and the reductions). The numpy forms of the offset and the
+streaming velocity run the numba form's own Python source, so both give the same bits:
+
+- offset delta(t): :func:`offset` / :func:`offset_array`;
+- streaming velocity u_x(y): :func:`streaming_velocity` / :func:`streaming_velocity_array`;
+- minimum image: :func:`pair_separation` / :func:`separation`;
+- wrapping into the box: :func:`wrap` / :func:`wrap_array`.
 """
 
 from __future__ import annotations
@@ -71,9 +79,30 @@ def wrap(x, y, vx, L, delta, shear_rate):
     return x, y, vx
 
 
-def offset(t: float, shear_rate: float, L: float) -> float:
-    """Lees–Edwards offset delta(t) = gamma_dot L t mod L (SPEC 1)."""
-    return float(np.fmod(shear_rate * L * t, L))
+@njit(inline="always", cache=True)
+def offset(t, shear_rate, L):
+    """Lees–Edwards offset ``delta(t) = gamma_dot L t mod L`` (SPEC 1).
+
+    ``t`` time [tau], ``shear_rate`` gamma_dot [1/tau], ``L`` box side [d]; returns delta [d],
+    the x shift of the image box above (y + L). fmod, not mod: ``0 <= delta < L`` for
+    ``t, gamma_dot >= 0``, which :func:`pair_separation` assumes.
+    """
+    return np.fmod(shear_rate * L * t, L)
+
+
+@njit(inline="always", cache=True)
+def streaming_velocity(y, shear_rate, L):
+    """Streaming velocity ``u_x(y) = gamma_dot (y - L/2)`` (SPEC 1, 4).
+
+    Zero at mid-height, ``-+ gamma_dot L / 2`` at the walls; ``v - u(y)`` is the peculiar
+    (fluctuation) velocity. ``y`` [d], ``shear_rate`` [1/tau], ``L`` [d]; returns [d/tau].
+    """
+    return shear_rate * (y - 0.5 * L)
+
+
+def offset_array(t, shear_rate: float, L: float):
+    """:func:`offset` for a scalar or an array of times (numpy); same shape as ``t``."""
+    return offset.py_func(np.asarray(t, dtype=float), shear_rate, L)
 
 
 def separation(xi, yi, xj, yj, L, delta):
@@ -90,9 +119,9 @@ def separation(xi, yi, xj, yj, L, delta):
     return dx, dy, k
 
 
-def streaming_velocity(y, shear_rate, L):
-    """u_x(y) = gamma_dot (y - L/2), shape of ``y``."""
-    return shear_rate * (np.asarray(y, dtype=float) - 0.5 * L)
+def streaming_velocity_array(y, shear_rate: float, L: float):
+    """:func:`streaming_velocity` for an array of heights (numpy); shape of ``y``."""
+    return streaming_velocity.py_func(np.asarray(y, dtype=float), shear_rate, L)
 
 
 def wrap_array(x, y, vx, L, delta, shear_rate):

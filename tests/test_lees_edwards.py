@@ -5,8 +5,16 @@ from __future__ import annotations
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from numba import njit
 
-from granular.lees_edwards import separation, wrap_array
+from granular.lees_edwards import (
+    offset,
+    offset_array,
+    separation,
+    streaming_velocity,
+    streaming_velocity_array,
+    wrap_array,
+)
 from granular.sim.neighbours import build_pairs, carry_over
 
 coords = st.floats(0.0, 1.0, allow_nan=False, exclude_max=True)
@@ -101,3 +109,39 @@ def test_carry_over_matches_by_pair():
     new_j = np.array([4, 2, 3, 5], dtype=np.int32)
     out = carry_over(old_i, old_j, val, new_i, new_j, 6)
     assert out.tolist() == [2.0, 3.0, 0.0, 4.0]
+
+
+@njit
+def _kernel_forms(ts, ys, gd, L):
+    """The numba forms evaluated inside a kernel, as the engine does."""
+    d = np.empty(ts.size)
+    u = np.empty(ys.size)
+    for k in range(ts.size):
+        d[k] = offset(ts[k], gd, L)
+    for k in range(ys.size):
+        u[k] = streaming_velocity(ys[k], gd, L)
+    return d, u
+
+
+def test_numba_and_numpy_forms_give_the_same_bits():
+    rng = np.random.default_rng(1)
+    L, gd = 17.3, 0.93
+    ts = rng.uniform(0.0, 500.0, 1000)
+    ys = rng.uniform(0.0, L, 1000)
+    d, u = _kernel_forms(ts, ys, gd, L)
+    assert np.array_equal(d, offset_array(ts, gd, L))
+    assert np.array_equal(u, streaming_velocity_array(ys, gd, L))
+
+
+def test_offset_and_streaming_velocity_definitions():
+    L, gd = 10.0, 0.5
+    t = np.array([0.0, 0.3, 1.0, 1.9, 2.0, 7.25])
+    d = offset_array(t, gd, L)
+    assert np.all((0.0 <= d) & (d < L))
+    # the image box above slides at the velocity jump gamma_dot L; realigned after unit strain
+    np.testing.assert_allclose(d, np.mod(gd * L * t, L), rtol=0, atol=1e-12)
+    assert offset_array(1.0 / gd, gd, L) == 0.0
+    assert offset_array(3.0, 0.0, L) == 0.0  # unsheared: plain periodic boundaries
+    # u(y): zero at mid-height, its jump across the box equals the image velocity shift
+    assert streaming_velocity_array(0.5 * L, gd, L) == 0.0
+    assert streaming_velocity_array(L, gd, L) - streaming_velocity_array(0.0, gd, L) == gd * L
