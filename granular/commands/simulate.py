@@ -82,7 +82,12 @@ def params_from_args(args) -> RunParams:
 
 
 def main(args) -> int:
-    params = params_from_args(args)
+    if args.continue_from is not None:  # DIR's parameters, more strain or time
+        from granular.sim.continuation import continued_params
+
+        params = continued_params(args)
+    else:
+        params = params_from_args(args)
     params.validate()  # before anything is written
     check_range("progress_every", args.progress_every, 0.0, None)
     import numba

@@ -111,6 +111,11 @@ class RunParams:
     )  # fmt: skip
     scene: str | None = _param(None, "JSON initial state (SPEC 8): box, grains, shear_rate",
                                type=str, metavar="FILE")  # fmt: skip
+    continue_from: str | None = _param(
+        None, "continue the finished run DIR from its final state (granular.sim.continuation):"
+        " --strain (unsheared: --time) is then the amount to add, the physics is DIR's",
+        type=str, metavar="DIR",
+    )  # fmt: skip
     threads: int = _param(1, "numba threads", type=int, lo=1, key=False,
                           cli_default="NUMBA_NUM_THREADS or 1")  # fmt: skip
     skin: float = _param(0.2, "Verlet skin", "d", lo=0.0, hi=1.0, lo_open=True)

@@ -66,6 +66,10 @@ class SimulationError(Exception):
 def initial_state(p: RunParams) -> dict:
     """Positions, velocities, diameters, box and shear rate of the run's initial state."""
     rng = np.random.default_rng(p.seed)
+    if p.continue_from is not None:  # DIR's final state; "step" = DIR's step count
+        from granular.sim.continuation import final_state
+
+        return final_state(p.continue_from)
     if p.scene is not None:
         sc = load_scene(p.scene)
         return {"x": sc["x"], "y": sc["y"], "vx": sc["vx"], "vy": sc["vy"], "d": sc["d"],
@@ -417,8 +421,10 @@ def _prepare(p: RunParams, out: Path, log, engine_options) -> dict:
     numba.set_num_threads(int(p.threads))
     opts = dict(engine_options or {})
     eng = Engine(st["x"], st["y"], st["vx"], st["vy"], d, L, gd, p.dt, p.e, tol=p.tol,
-                 max_iter=p.max_iter, skin=p.skin, omega=p.omega, **opts)  # fmt: skip
-    return {"eng": eng, "n": n, "L": L, "gd": gd, "d": d, "m": d**2, "nsteps": nsteps,
+                 max_iter=p.max_iter, skin=p.skin, omega=p.omega, step=st.get("step", 0),
+                 **opts)  # fmt: skip
+    return {"eng": eng, "step0": st.get("step", 0),
+            "n": n, "L": L, "gd": gd, "d": d, "m": d**2, "nsteps": nsteps,
             "t_steps": t_steps, "stride": stride, "opts": opts, "warnings": warnings,
             "seg_steps": max(1, int(round(p.checkpoint_every / p.dt)))}  # fmt: skip
 
@@ -639,6 +645,7 @@ def _finish(p: RunParams, ctx: dict, out: Path, loop: dict, meta, stop, log) -> 
     """Merge the segments into the final tables, write run.json (last: it marks a complete
     run), then remove the segments and the checkpoint. Returns the run.json dict."""
     eng, d, m, nsteps = ctx["eng"], ctx["d"], ctx["m"], ctx["nsteps"]
+    ran = max(eng.step - ctx["step0"], 1)  # steps of this run (a continuation starts late)
     parts, ckpt = out / PARTS, out / CHECKPOINT
     _merge_segments(parts, out, loop["segment"], meta)
     run = {
@@ -660,8 +667,12 @@ def _finish(p: RunParams, ctx: dict, out: Path, loop: dict, meta, stop, log) -> 
         "wall_s": loop["wall"],
         "threads": int(p.threads),
         "resumed_from_step": ctx["resumed_from"],
+        # --continue: the run this one continues and its last step (this run's first)
+        "continued_from": (
+            {"dir": p.continue_from, "step": ctx["step0"]} if p.continue_from else None
+        ),
         "solver": {
-            "iterations_mean": loop["iter_sum"] / max(eng.step, 1),
+            "iterations_mean": loop["iter_sum"] / ran,
             "iterations_max": loop["iter_max"],
             "unconverged_steps": loop["unconverged"],
             "max_overlap": loop["max_overlap"],
