@@ -1,7 +1,7 @@
 """granular: Contact Dynamics of sheared 2D frictionless rigid disks.
 
 Reproduces Lois, Lemaitre & Carlson, "Long range correlations in granular shear flow II",
-Phys. Rev. E 76, 021303 (2007). The reference for definitions is ``SPEC.md`` (shared).
+Phys. Rev. E 76, 021303 (2007). Definitions of every output: ``docs/observables.md``.
 """
 
 import hashlib

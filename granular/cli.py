@@ -1,4 +1,4 @@
-"""Thin command line: ``granular <command> ...`` (SPEC section 8).
+"""Thin command line: ``granular <command> ...`` (outputs: docs/observables.md).
 
 Each command lives in ``granular.commands.<module>`` and provides ``add_arguments(parser)``
 and ``main(args) -> int``. Only the module of the command being run is imported (and

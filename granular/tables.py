@@ -28,7 +28,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from granular import __version__
-from granular.contracts import STRESS_COLUMNS
+from granular.contracts import STRESS_COLUMNS, TABLE_UNITS
 from granular.errors import UserError
 
 SCHEMA_VERSION = "1"
@@ -86,6 +86,20 @@ _SERIES_FIELDS += [
 SERIES = pa.schema(_SERIES_FIELDS)
 
 SCHEMAS = {"contacts": CONTACTS, "grains": GRAINS, "series": SERIES}
+
+
+def _with_units(schema: pa.Schema, units: dict[str, str]) -> pa.Schema:
+    """The schema with each field's unit (contracts.TABLE_UNITS) as field metadata ``unit``
+    (read back with ``pyarrow.parquet.read_schema(path).field(name).metadata[b"unit"]``;
+    docs/observables.md defines every column)."""
+    return pa.schema(
+        [f.with_metadata({b"unit": units[f.name].encode()}) if f.name in units else f
+         for f in schema]
+    )  # fmt: skip
+
+
+SCHEMAS = {name: _with_units(s, TABLE_UNITS[name]) for name, s in SCHEMAS.items()}
+CONTACTS, GRAINS, SERIES = SCHEMAS["contacts"], SCHEMAS["grains"], SCHEMAS["series"]
 
 # integer ids are dictionary-encoded where that pays (SPEC 3)
 _DICT_COLUMNS = {"contacts": ["i", "j", "image"], "grains": ["i"], "series": []}

@@ -2,8 +2,8 @@
 speed against error).
 
 Reads every sheared cell's observables.json (files, directories searched recursively, or
-globs) and writes one row per cell with the keys of SPEC 8 as columns, the force network
-model's lhs/rhs table (rhs for each xi estimator and both real-L forms), and, with
+globs) and writes one row per cell with its keys (docs/observables.md) as columns, the force
+network model's lhs/rhs table (rhs for each xi estimator and both real-L forms), and, with
 --equilibrium, one row per elastic equilibrium run. With --sweep RUN... --out-speed-vs-error
 CSV it tabulates a speed-vs-error sweep instead or as well (see granular.study.speed_vs_error).
 """

@@ -1,4 +1,4 @@
-"""Draw one of the study's figures (SPEC section 7) as PNG and PDF.
+"""Draw one of the study's figures (quantities defined in docs/observables.md) as PNG and PDF.
 
 NAME is one of: stress_large_e, stress_small_e (normalised p and s against nu, C_v insets),
 polar (C(theta), F_bc(theta) of one cell), anisotropy, network (z, Phi, Psi), collapse,

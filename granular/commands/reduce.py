@@ -1,4 +1,4 @@
-"""Reduce one cell's tables to observables.json (SPEC sections 4 and 8).
+"""Reduce one cell's tables to observables.json (every key defined in docs/observables.md).
 
 granular reduce DIR [--equilibrium EQDIR] [--out FILE]
 

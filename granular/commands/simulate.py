@@ -2,10 +2,11 @@
 
 Sheared cell: --e, --nu, --dt (stress in m gamma_dot^2). --shear-rate 0 makes an unsheared
 run of duration --time (time unit d/sqrt(T0)): with --e 1 the elastic equilibrium run, with
---e < 1 homogeneous cooling. --scene FILE starts from a hand-made state (SPEC 8). Units: d =
-mean diameter, tau = time unit (1/gamma_dot sheared, d/sqrt(T0) unsheared). Exit status: 0
-done, 2 bad input, 3 the run failed, 130/143 stopped by SIGINT/SIGTERM (checkpoint written;
---resume continues).
+--e < 1 homogeneous cooling. --scene FILE starts from a hand-made state (format:
+docs/observables.md). --continue DIR --strain MORE goes on from a finished run's final state.
+Units: d = mean diameter, tau = time unit (1/gamma_dot sheared, d/sqrt(T0) unsheared). Exit
+status: 0 done, 2 bad input, 3 the run failed, 130/143 stopped by SIGINT/SIGTERM (checkpoint
+written; --resume continues).
 """
 
 from __future__ import annotations

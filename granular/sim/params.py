@@ -109,8 +109,8 @@ class RunParams:
         0.2, "half-width of the uniform diameter distribution", "d", lo=0.0, hi=0.5,
         hi_open=True,
     )  # fmt: skip
-    scene: str | None = _param(None, "JSON initial state (SPEC 8): box, grains, shear_rate",
-                               type=str, metavar="FILE")  # fmt: skip
+    scene: str | None = _param(None, "JSON initial state: box, grains, shear_rate "
+                               "(docs/observables.md)", type=str, metavar="FILE")  # fmt: skip
     continue_from: str | None = _param(
         None, "continue the finished run DIR from its final state (granular.sim.continuation):"
         " --strain (unsheared: --time) is then the amount to add, the physics is DIR's",
