@@ -102,12 +102,14 @@ STRESS_COLUMNS = tuple(f"sigma_{k}_{c}" for k in STRESS_KINDS for c in STRESS_CO
 SF_T, SF_TEMP = 0, 1  # time at the start of the step, temperature T
 SF_S, SF_BC, SF_KIN = 2, 5, 8  # first of the three components (xx, yy, xy) of each stress
 SF_RES, SF_OVL, SF_DISS = 11, 12, 13  # residual, max overlap / mean d, dissipated energy
-N_SF = 14
+SF_COMP = 14  # complementarity residual |min(P/mu, w)|_inf / v_ref (sim.solver.complementarity)
+N_SF = 15
 # column of the first component of each stress kind, in STRESS_KINDS order
 SF_STRESS = (SF_S, SF_BC, SF_KIN)
 # Integer block ``ser_i`` (nsteps, N_SI).
 SI_CAND, SI_CONT, SI_PERS, SI_COLL, SI_ITER, SI_CONV, SI_UPD, SI_REB = range(8)
-N_SI = 8
+SI_ROUNDS, SI_CAPPED = 8, 9  # near-pair rounds of the solve, 1 if they hit their cap
+N_SI = 10
 
 # ---------------------------------------------------------------- units -------------------
 
@@ -217,6 +219,9 @@ TABLE_UNITS: dict[str, dict[str, str]] = {
         "n_collisions": _ONE,
         "iterations": _ONE,
         "residual": _ONE,
+        "complementarity": _ONE,
+        "near_rounds": _ONE,
+        "near_capped": "",
         "converged": "",
         "max_overlap": "d",
         "dissipated": "m d^2 tau^-2",

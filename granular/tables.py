@@ -79,6 +79,10 @@ _SERIES_FIELDS += [
     ("n_collisions", pa.int32()),  # contacts with P > 0 and un_pre < 0
     ("iterations", pa.int32()),  # Gauss-Seidel sweeps of the slowest cluster
     ("residual", pa.float64()),  # final dimensionless residual of the slowest cluster
+    # |min(P/mu, W P + q)|_inf / v_ref of the step's answer (granular.sim.solver)
+    ("complementarity", pa.float64()),
+    ("near_rounds", pa.int32()),  # near-pair rounds of the solve
+    ("near_capped", pa.bool_()),  # the near-pair rounds hit their cap
     ("converged", pa.bool_()),
     ("max_overlap", pa.float64()),  # max(-gap) / mean diameter before the step
     ("dissipated", pa.float64()),  # energy dissipated by the step's impulses  [m gamma_dot^2 d^2]

@@ -110,7 +110,7 @@ def test_series_block_maps_onto_the_series_schema():
     assert np.all(cols["dissipated"] == C.SF_DISS)
     assert np.all(cols["iterations"] == 100 + C.SI_ITER)
     # no two float columns of the table read the same block column
-    used = [int(cols[k][0]) for k in SERIES.names if k not in ("step", "strain", "converged")]
+    used = [int(cols[k][0]) for k in SERIES.names if k not in ("step", "strain", "converged", "near_capped")]
     used = [u for u in used if u < 100]
     assert len(used) == len(set(used)) == C.N_SF
     assert list(cols["step"]) == [7, 8, 9]

@@ -62,3 +62,88 @@ def test_solution_satisfies_the_contact_law(dense_state):
     w = smp["un_post"] + b
     vref = np.sqrt(np.mean(un[un < 0] ** 2))
     assert np.all(np.abs(w) < 1e-6 * vref)
+
+
+def _reference_lcp(st, eng, dt, e, gmax):
+    """The step's complementarity problem over *all* pairs with gap < gmax, built here in
+    numpy from the pre-step state (SPEC 2), independently of the engine's candidate code.
+
+    Returns ``(pairs (K, 2), W (K, K), q (K,), mu (K,), vref)``: w = W P + q is u_n+ + b,
+    with b Newton's law for a closed or closing pair and the gap law g/dt for an open one;
+    vref is the RMS approach speed of the pairs the free motion closes (the engine's
+    candidates, SPEC 2), the speed scale of the residuals.
+    """
+    from granular.lees_edwards import offset, separation
+    from granular.sim.solver import OVERLAP_RELAX
+
+    d, L = st["d"], st["L"]
+    n = d.size
+    m = d**2
+    ii, jj = np.triu_indices(n, 1)
+    dx, dy, k = separation(eng.x[ii], eng.y[ii], eng.x[jj], eng.y[jj], L, offset(eng.t, 1.0, L))
+    dist = np.hypot(dx, dy)
+    g = dist - 0.5 * (d[ii] + d[jj])
+    sel = g < gmax
+    ii, jj, dx, dy, k, dist, g = ii[sel], jj[sel], dx[sel], dy[sel], k[sel], dist[sel], g[sel]
+    nx, ny = dx / dist, dy / dist
+    un = (eng.vx[jj] + k * L - eng.vx[ii]) * nx + (eng.vy[jj] - eng.vy[ii]) * ny
+    closing = (g <= 0) | (g + dt * un <= 0)
+    b = np.where(closing, e * np.minimum(un, 0) + OVERLAP_RELAX * np.minimum(g, 0) / dt, g / dt)
+    cand = g < dt * np.maximum(-un, 0) + 1e-9 * d.mean()
+    vref = np.sqrt(np.mean(un[cand & (un < 0)] ** 2))
+    K = ii.size
+    H = np.zeros((K, 2 * n))  # u_n = H v (+ the image shift, a constant in q)
+    rows = np.arange(K)
+    H[rows, 2 * ii], H[rows, 2 * ii + 1] = -nx, -ny
+    H[rows, 2 * jj], H[rows, 2 * jj + 1] = nx, ny
+    W = H @ (H.T / np.repeat(m, 2)[:, None])
+    return np.column_stack([ii, jj]), W, un + b, 1.0 / (1.0 / m[ii] + 1.0 / m[jj]), vref
+
+
+def _exact_lcp(W, q):
+    """Exact solution of w = W P + q >= 0, P >= 0, P w = 0 (W positive definite).
+
+    The active set comes from scipy's bounded-variable least squares (an active-set method
+    that terminates) on the equivalent problem min |B P + c|^2, P >= 0, with W = B^T B and
+    B^T c = q; the impulses are then the direct solve W_AA P_A = -q_A, and complementarity
+    is verified on every pair.
+    """
+    from scipy.optimize import lsq_linear
+
+    B = np.linalg.cholesky(W).T  # W = B^T B
+    c = np.linalg.solve(B.T, q)  # B^T c = q
+    A = lsq_linear(B, -c, bounds=(0, np.inf), method="bvls", tol=1e-14).x > 0
+    P = np.zeros_like(q)
+    P[A] = np.linalg.solve(W[np.ix_(A, A)], -q[A])
+    w = W @ P + q
+    scale = np.abs(q).max()
+    assert P.min() >= 0 and w.min() > -1e-12 * scale and np.abs(w[A]).max() < 1e-12 * scale
+    return P
+
+
+def test_solve_matches_an_exact_lcp_solve(dense_state):
+    """The engine's impulses of a near-jamming step (e = 0, nu = 0.8: one large cluster that
+    grows through near-pair rounds) equal an exact solve of the full problem to 1e-8, and
+    the recorded complementarity residual is that of the engine's answer on that problem."""
+    from granular.contracts import SF_COMP, SI_ROUNDS
+
+    st, eng = dense_state
+    dt, e = 1e-3, 0.0
+    f, i, smp, _ = _one_step(st, eng, tol=1e-10, omega=1.5)
+    assert i[SI_ROUNDS] >= 2 and smp["impulse"].size > 50  # near pairs had to join
+    # every pair that could matter: gaps up to 0.02 d, 2.6x the engine's near-pair reach
+    # dt (2 max|dv| + gamma_dot d_max) here (and few enough pairs for W to be regular)
+    pairs, W, q, mu, vref = _reference_lcp(st, eng, dt, e, gmax=0.02)
+    assert np.linalg.cond(W) < 1e4  # a unique answer
+    P_ref = _exact_lcp(W, q)
+    P_eng = np.zeros_like(P_ref)
+    row = {(a, b): r for r, (a, b) in enumerate(pairs)}
+    for a, b, p in zip(smp["i"], smp["j"], smp["impulse"], strict=True):
+        P_eng[row[(a, b)]] = p
+    assert np.array_equal(P_eng > 0, P_ref > 0)
+    assert np.abs(P_eng - P_ref).max() < 1e-8 * P_ref.max()
+    # |min(P/mu, W P + q)|_inf / v_ref of the engine's answer, from the exact W and q
+    r = np.abs(np.minimum(P_eng / mu, W @ P_eng + q)).max() / vref
+    print(f"complementarity: engine {f[SF_COMP]:.3g}, recomputed {r:.3g}; "
+          f"max |dP| / max P = {np.abs(P_eng - P_ref).max() / P_ref.max():.3g}")  # fmt: skip
+    assert f[SF_COMP] < 1e-8 and abs(f[SF_COMP] - r) < 1e-12

@@ -26,6 +26,7 @@ from granular.contracts import (
     N_SF,
     N_SI,
     SF_BC,
+    SF_COMP,
     SF_DISS,
     SF_KIN,
     SF_OVL,
@@ -34,40 +35,177 @@ from granular.contracts import (
     SF_T,
     SF_TEMP,
     SI_CAND,
+    SI_CAPPED,
     SI_COLL,
     SI_CONT,
     SI_CONV,
     SI_ITER,
     SI_PERS,
     SI_REB,
+    SI_ROUNDS,
     SI_UPD,
 )
-from granular.lees_edwards import wrap
+from granular.lees_edwards import (
+    offset,
+    offset_array,
+    streaming_velocity,
+    streaming_velocity_array,
+    wrap,
+)
 from granular.sim.neighbours import build_pairs, carry_over
-from granular.sim.solver import add_violated, find_candidates, solve
+from granular.sim.solver import candidate_arrays, complementarity, find_candidates, solve_step
 
 
 @njit(cache=True)
-def _candidate_arrays(cap):
-    """Work arrays of the candidate contacts (structure of arrays), ``cap`` entries each."""
-    return (
-        np.empty(cap, dtype=np.int64),  # Verlet pair index
-        np.empty(cap, dtype=np.int32),  # i
-        np.empty(cap, dtype=np.int32),  # j
-        np.empty(cap),  # nx
-        np.empty(cap),  # ny
-        np.empty(cap),  # dist
-        np.empty(cap),  # gap
-        np.empty(cap),  # u_n before the step
-        np.empty(cap, dtype=np.int8),  # Lees-Edwards image of j
-        np.empty(cap),  # reduced mass
-        np.empty(cap),  # constant part b of the velocity law
-        np.empty(cap),  # impulse
-        np.empty(cap),  # previous step's impulse
-        np.empty(cap, dtype=np.int64),  # solve order
-        np.empty(cap, dtype=np.int64),  # near (open) pairs
-        np.empty(cap),  # their u_n before the step
-    )
+def _peculiar(x, y, vx, vy, m, L, shear_rate):
+    """Pre-step peculiar velocities ``dv = v - u(y)``: ``(sum m dv^2, kxx, kyy, kxy, max dv^2)``."""
+    ekin2 = 0.0
+    kxx = 0.0
+    kyy = 0.0
+    kxy = 0.0
+    cmax2 = 0.0
+    for i in range(x.shape[0]):
+        cx = vx[i] - streaming_velocity(y[i], shear_rate, L)
+        cy = vy[i]
+        c2 = cx * cx + cy * cy
+        ekin2 += m[i] * c2
+        kxx += m[i] * cx * cx
+        kyy += m[i] * cy * cy
+        kxy += m[i] * cx * cy
+        if c2 > cmax2:
+            cmax2 = c2
+    return ekin2, kxx, kyy, kxy, cmax2
+
+
+@njit(cache=True)
+def _list_is_stale(disp, since, shear_rate, rc, skin, skin_c):
+    """Whether the Verlet list may miss a pair within ``rc - skin`` (or none was built yet).
+
+    Any pair's relative displacement since the build is bounded by twice the largest peculiar
+    displacement plus the shear across ``rc``; ``2 skin_c`` more covers this step.
+    """
+    maxd2 = 0.0
+    for i in range(disp.shape[0]):
+        d2 = disp[i, 0] * disp[i, 0] + disp[i, 1] * disp[i, 1]
+        if d2 > maxd2:
+            maxd2 = d2
+    bound = 2.0 * np.sqrt(maxd2) + shear_rate * rc * since[0] + 2.0 * skin_c
+    return bound > skin or since[0] < 0.0
+
+
+@njit(cache=True)
+def _reference_speed(C, nc, temp, shear_rate, dmean):
+    """``(v_ref, max overlap)``: the RMS approach speed of the closing candidates (the speed
+    scale of the convergence test and of the complementarity residual; floored at 1e-6 of
+    the thermal + shear speed) and the largest overlap ``max(-g)`` among the candidates."""
+    s2 = 0.0
+    ncl = 0
+    maxovl = 0.0
+    for a in range(nc):
+        if C.un[a] < 0.0:
+            s2 += C.un[a] * C.un[a]
+            ncl += 1
+        if -C.gap[a] > maxovl:
+            maxovl = -C.gap[a]
+    vfloor = 1e-6 * (np.sqrt(temp) + shear_rate * dmean) + 1e-300
+    vref = np.sqrt(s2 / ncl) if ncl > 0 else vfloor
+    if vref < vfloor:
+        vref = vfloor
+    return vref, maxovl
+
+
+@njit(cache=True)
+def _contact_sums(C, nc, vx, vy, dt, e, pairP):
+    """Static and collisional stress sums, dissipation and contact counts of the step.
+
+    Also stores each candidate's impulse in ``pairP`` (zero elsewhere): the next step's warm
+    start and persistence reference. Returns ``(s, bc, diss, ncont, npers, ncoll)`` with
+    ``s, bc`` arrays (3,) of ``sum n n dist F`` (xx, yy, xy) (module docstring).
+    """
+    for k in range(pairP.shape[0]):
+        pairP[k] = 0.0
+    s = np.zeros(3)
+    bc = np.zeros(3)
+    diss = 0.0
+    ncont = 0
+    npers = 0
+    ncoll = 0
+    for a in range(nc):
+        p = C.P[a]
+        pairP[C.pair[a]] = p
+        if p > 0.0:
+            i = C.i[a]
+            j = C.j[a]
+            nx = C.nx[a]
+            ny = C.ny[a]
+            un = C.un[a]
+            unp = (vx[j] + C.gimg[a] - vx[i]) * nx + (vy[j] - vy[i]) * ny
+            diss -= 0.5 * p * (un + unp)
+            f = p / dt * C.dist[a]
+            s[0] += f * nx * nx
+            s[1] += f * ny * ny
+            s[2] += f * nx * ny
+            approach = -un if un < 0.0 else 0.0
+            fb = (1.0 + e) * C.mu[a] * approach / dt * C.dist[a]
+            bc[0] += fb * nx * nx
+            bc[1] += fb * ny * ny
+            bc[2] += fb * nx * ny
+            ncont += 1
+            if C.Pprev[a] > 0.0:
+                npers += 1
+            if un < 0.0:
+                ncoll += 1
+    return s, bc, diss, ncont, npers, ncoll
+
+
+@njit(cache=True)
+def _sample_contacts(C, nc, ncont, vx, vy, dt, e):
+    """The contacts with P > 0 as the tuple of SAMPLE_FIELDS arrays (ncont,) each."""
+    s_i = np.empty(ncont, dtype=np.int32)
+    s_j = np.empty(ncont, dtype=np.int32)
+    s_nx = np.empty(ncont)
+    s_ny = np.empty(ncont)
+    s_dist = np.empty(ncont)
+    s_P = np.empty(ncont)
+    s_unpre = np.empty(ncont)
+    s_unpost = np.empty(ncont)
+    s_fbc = np.empty(ncont)
+    s_pers = np.empty(ncont, dtype=np.bool_)
+    s_img = np.empty(ncont, dtype=np.int8)
+    q = 0
+    for a in range(nc):
+        p = C.P[a]
+        if p > 0.0:
+            i = C.i[a]
+            j = C.j[a]
+            s_i[q] = i
+            s_j[q] = j
+            s_nx[q] = C.nx[a]
+            s_ny[q] = C.ny[a]
+            s_dist[q] = C.dist[a]
+            s_P[q] = p
+            s_unpre[q] = C.un[a]
+            s_unpost[q] = (vx[j] + C.gimg[a] - vx[i]) * C.nx[a] + (vy[j] - vy[i]) * C.ny[a]
+            approach = -C.un[a] if C.un[a] < 0.0 else 0.0
+            s_fbc[q] = (1.0 + e) * C.mu[a] * approach / dt
+            s_pers[q] = C.Pprev[a] > 0.0
+            s_img[q] = C.img[a]
+            q += 1
+    return (s_i, s_j, s_nx, s_ny, s_dist, s_P, s_unpre, s_unpost, s_fbc, s_pers, s_img)
+
+
+@njit(cache=True)
+def _drift(x, y, vx, vy, disp, L, shear_rate, dt, delta_new):
+    """``x+ = x + dt v+`` with the Lees–Edwards wrap; accumulates the peculiar displacement."""
+    for i in range(x.shape[0]):
+        disp[i, 0] += (vx[i] - streaming_velocity(y[i], shear_rate, L)) * dt
+        disp[i, 1] += vy[i] * dt
+        xi = x[i] + dt * vx[i]
+        yi = y[i] + dt * vy[i]
+        xi, yi, vxi = wrap(xi, yi, vx[i], L, delta_new, shear_rate)
+        x[i] = xi
+        y[i] = yi
+        vx[i] = vxi
 
 
 @njit(cache=True)
@@ -90,48 +228,19 @@ def run_steps(
     """
     n = x.shape[0]
     V = L * L
-    gdL = shear_rate * L
     dmax = 2.0 * rad.max()
     dmean = 2.0 * rad.mean()
     rc = dmax + skin
     mtot = m.sum()
-    parent = np.zeros(n, dtype=np.int64)
-    cap = pi.shape[0] + 16
-    (c_pair, c_i, c_j, c_nx, c_ny, c_dist, c_gap, c_un, c_img, c_mu, c_b, c_P, c_Pprev, idx,
-     near, near_un) = _candidate_arrays(cap)  # fmt: skip
-    s_i = np.empty(0, dtype=np.int32)
-    s_j = np.empty(0, dtype=np.int32)
-    s_nx = np.empty(0)
-    s_ny = np.empty(0)
-    s_dist = np.empty(0)
-    s_P = np.empty(0)
-    s_unpre = np.empty(0)
-    s_unpost = np.empty(0)
-    s_fbc = np.empty(0)
-    s_pers = np.empty(0, dtype=np.bool_)
-    s_img = np.empty(0, dtype=np.int8)
+    C = candidate_arrays(pi.shape[0] + 16, n)
+    sample = _sample_contacts(C, 0, 0, vx, vy, dt, e)
 
     for it in range(nsteps):
         step = step0 + it
         t = step * dt
-        delta = np.fmod(gdL * t, L)
+        delta = offset(t, shear_rate, L)
 
-        # pre-step peculiar velocities: temperature, kinetic stress, speed scale
-        ekin2 = 0.0
-        kxx = 0.0
-        kyy = 0.0
-        kxy = 0.0
-        cmax2 = 0.0
-        for i in range(n):
-            cx = vx[i] - shear_rate * (y[i] - 0.5 * L)
-            cy = vy[i]
-            c2 = cx * cx + cy * cy
-            ekin2 += m[i] * c2
-            kxx += m[i] * cx * cx
-            kyy += m[i] * cy * cy
-            kxy += m[i] * cx * cy
-            if c2 > cmax2:
-                cmax2 = c2
+        ekin2, kxx, kyy, kxy, cmax2 = _peculiar(x, y, vx, vy, m, L, shear_rate)
         temp = ekin2 / mtot
         vscale = 2.0 * np.sqrt(cmax2) + shear_rate * dmax
         # open pairs within skin_c could be shut by a neighbour's push within the step
@@ -139,15 +248,8 @@ def run_steps(
         # closed-or-touching tolerance for candidates, far below any physical gap
         eps_c = 1e-9 * dmean
 
-        # Verlet list upkeep: bound on any pair's relative displacement since the build
-        maxd2 = 0.0
-        for i in range(n):
-            d2 = disp[i, 0] * disp[i, 0] + disp[i, 1] * disp[i, 1]
-            if d2 > maxd2:
-                maxd2 = d2
-        bound = 2.0 * np.sqrt(maxd2) + shear_rate * rc * since[0] + 2.0 * skin_c
         rebuilt = 0
-        if bound > skin or since[0] < 0.0:
+        if _list_is_stale(disp, since, shear_rate, rc, skin, skin_c):
             npi, npj = build_pairs(x, y, L, delta, rc)
             pairP = carry_over(pi, pj, pairP, npi, npj, n)
             pi = npi
@@ -155,141 +257,34 @@ def run_steps(
             disp[:, :] = 0.0
             since[0] = 0.0
             rebuilt = 1
-            if pi.shape[0] + 16 > cap:
-                cap = 2 * pi.shape[0] + 16
-                (c_pair, c_i, c_j, c_nx, c_ny, c_dist, c_gap, c_un, c_img, c_mu, c_b, c_P,
-                 c_Pprev, idx, near, near_un) = _candidate_arrays(cap)  # fmt: skip
+            if pi.shape[0] + 16 > C.pair.shape[0]:
+                C = candidate_arrays(2 * pi.shape[0] + 16, n)
 
-        nc, nn = find_candidates(
-            x, y, vx, vy, rad, inv_m, pi, pj, pairP, L, delta, shear_rate, dt, e, eps_c,
-            skin_c, vscale, c_pair, c_i, c_j, c_nx, c_ny, c_dist, c_gap, c_un, c_img, c_mu,
-            c_b, c_P, c_Pprev, warm_start, near, near_un,
+        nc, nn = find_candidates(C, x, y, vx, vy, rad, inv_m, pi, pj, pairP, L, delta,
+                                 shear_rate, dt, e, eps_c, skin_c, vscale, warm_start)  # fmt: skip
+        vref, maxovl = _reference_speed(C, nc, temp, shear_rate, dmean)
+        nc, iters, resid, ok, updates, rounds, capped = solve_step(
+            C, nc, nn, x, y, vx, vy, rad, inv_m, pi, pj, pairP, L, delta, shear_rate, dt, tol,
+            max_iter, vref, by_cluster, omega,
         )  # fmt: skip
-
-        # reference approach speed of the convergence criterion
-        s2 = 0.0
-        ncl = 0
-        maxovl = 0.0
-        for a in range(nc):
-            if c_un[a] < 0.0:
-                s2 += c_un[a] * c_un[a]
-                ncl += 1
-            if -c_gap[a] > maxovl:
-                maxovl = -c_gap[a]
-        vfloor = 1e-6 * (np.sqrt(temp) + shear_rate * dmean) + 1e-300
-        vref = np.sqrt(s2 / ncl) if ncl > 0 else vfloor
-        if vref < vfloor:
-            vref = vfloor
-
-        iters, resid, ok, updates = solve(
-            nc, c_i, c_j, c_nx, c_ny, c_img, c_mu, c_b, c_P, vx, vy, inv_m, gdL, tol,
-            max_iter, vref, by_cluster, parent, idx, True, omega,
-        )  # fmt: skip
-        # open pairs that the solved velocities would shut join the problem; re-solve
-        for _round in range(20):
-            nc_new = add_violated(
-                nc, nn, near, near_un, x, y, vx, vy, rad, inv_m, pi, pj, pairP, L, delta,
-                shear_rate, dt, c_pair, c_i, c_j, c_nx, c_ny, c_dist, c_gap, c_un, c_img,
-                c_mu, c_b, c_P, c_Pprev,
-            )  # fmt: skip
-            if nc_new == nc:
-                break
-            nc = nc_new
-            it2, res2, ok2, upd2 = solve(
-                nc, c_i, c_j, c_nx, c_ny, c_img, c_mu, c_b, c_P, vx, vy, inv_m, gdL, tol,
-                max_iter, vref, by_cluster, parent, idx, False, omega,
-            )  # fmt: skip
-            iters += it2
-            resid = res2
-            ok = ok and ok2
-            updates += upd2
-
-        # impulses of this step become the next step's warm start / persistence reference
-        for k in range(pairP.shape[0]):
-            pairP[k] = 0.0
-        sxx = 0.0
-        syy = 0.0
-        sxy = 0.0
-        bxx = 0.0
-        byy = 0.0
-        bxy = 0.0
-        diss = 0.0
-        ncont = 0
-        npers = 0
-        ncoll = 0
-        for a in range(nc):
-            p = c_P[a]
-            pairP[c_pair[a]] = p
-            if p > 0.0:
-                i = c_i[a]
-                j = c_j[a]
-                nx = c_nx[a]
-                ny = c_ny[a]
-                unp = (vx[j] + c_img[a] * gdL - vx[i]) * nx + (vy[j] - vy[i]) * ny
-                diss -= 0.5 * p * (c_un[a] + unp)
-                f = p / dt * c_dist[a]
-                sxx += f * nx * nx
-                syy += f * ny * ny
-                sxy += f * nx * ny
-                approach = -c_un[a] if c_un[a] < 0.0 else 0.0
-                fb = (1.0 + e) * c_mu[a] * approach / dt * c_dist[a]
-                bxx += fb * nx * nx
-                byy += fb * ny * ny
-                bxy += fb * nx * ny
-                ncont += 1
-                if c_Pprev[a] > 0.0:
-                    npers += 1
-                if c_un[a] < 0.0:
-                    ncoll += 1
-
+        comp = complementarity(C, nc, nn, x, y, vx, vy, rad, pi, pj, L, delta, shear_rate, dt,
+                               vref)  # fmt: skip
+        s, bc, diss, ncont, npers, ncoll = _contact_sums(C, nc, vx, vy, dt, e, pairP)
         if sample_first and it == 0:
-            s_i = np.empty(ncont, dtype=np.int32)
-            s_j = np.empty(ncont, dtype=np.int32)
-            s_nx = np.empty(ncont)
-            s_ny = np.empty(ncont)
-            s_dist = np.empty(ncont)
-            s_P = np.empty(ncont)
-            s_unpre = np.empty(ncont)
-            s_unpost = np.empty(ncont)
-            s_fbc = np.empty(ncont)
-            s_pers = np.empty(ncont, dtype=np.bool_)
-            s_img = np.empty(ncont, dtype=np.int8)
-            q = 0
-            for a in range(nc):
-                p = c_P[a]
-                if p > 0.0:
-                    i = c_i[a]
-                    j = c_j[a]
-                    s_i[q] = i
-                    s_j[q] = j
-                    s_nx[q] = c_nx[a]
-                    s_ny[q] = c_ny[a]
-                    s_dist[q] = c_dist[a]
-                    s_P[q] = p
-                    s_unpre[q] = c_un[a]
-                    s_unpost[q] = (vx[j] + c_img[a] * gdL - vx[i]) * c_nx[a] + (
-                        vy[j] - vy[i]
-                    ) * c_ny[a]
-                    approach = -c_un[a] if c_un[a] < 0.0 else 0.0
-                    s_fbc[q] = (1.0 + e) * c_mu[a] * approach / dt
-                    s_pers[q] = c_Pprev[a] > 0.0
-                    s_img[q] = c_img[a]
-                    q += 1
+            sample = _sample_contacts(C, nc, ncont, vx, vy, dt, e)
 
         ser_f[it, SF_T] = t
         ser_f[it, SF_TEMP] = temp
-        ser_f[it, SF_S] = sxx / V
-        ser_f[it, SF_S + 1] = syy / V
-        ser_f[it, SF_S + 2] = sxy / V
-        ser_f[it, SF_BC] = bxx / V
-        ser_f[it, SF_BC + 1] = byy / V
-        ser_f[it, SF_BC + 2] = bxy / V
+        for c in range(3):
+            ser_f[it, SF_S + c] = s[c] / V
+            ser_f[it, SF_BC + c] = bc[c] / V
         ser_f[it, SF_KIN] = kxx / V
         ser_f[it, SF_KIN + 1] = kyy / V
         ser_f[it, SF_KIN + 2] = kxy / V
         ser_f[it, SF_RES] = resid
         ser_f[it, SF_OVL] = maxovl / dmean
         ser_f[it, SF_DISS] = diss
+        ser_f[it, SF_COMP] = comp
         ser_i[it, SI_CAND] = nc
         ser_i[it, SI_CONT] = ncont
         ser_i[it, SI_PERS] = npers
@@ -298,21 +293,12 @@ def run_steps(
         ser_i[it, SI_CONV] = 1 if ok else 0
         ser_i[it, SI_UPD] = updates
         ser_i[it, SI_REB] = rebuilt
+        ser_i[it, SI_ROUNDS] = rounds
+        ser_i[it, SI_CAPPED] = 1 if capped else 0
 
-        # drift with the post-step velocities, then the Lees–Edwards wrap
-        delta_new = np.fmod(gdL * ((step + 1) * dt), L)
-        for i in range(n):
-            disp[i, 0] += (vx[i] - shear_rate * (y[i] - 0.5 * L)) * dt
-            disp[i, 1] += vy[i] * dt
-            xi = x[i] + dt * vx[i]
-            yi = y[i] + dt * vy[i]
-            xi, yi, vxi = wrap(xi, yi, vx[i], L, delta_new, shear_rate)
-            x[i] = xi
-            y[i] = yi
-            vx[i] = vxi
+        _drift(x, y, vx, vy, disp, L, shear_rate, dt, offset((step + 1) * dt, shear_rate, L))
         since[0] += dt
 
-    sample = (s_i, s_j, s_nx, s_ny, s_dist, s_P, s_unpre, s_unpost, s_fbc, s_pers, s_img)
     return pi, pj, pairP, sample
 
 
@@ -370,7 +356,7 @@ class Engine:
 
     @property
     def delta(self) -> float:
-        return float(np.fmod(self.shear_rate * self.L * self.t, self.L))
+        return float(offset_array(self.t, self.shear_rate, self.L))
 
     def run(self, nsteps: int, sample_first: bool = False):
         """Advance ``nsteps`` steps. Returns ``(ser_f, ser_i, sample)``; see :func:`run_steps`.
@@ -397,19 +383,20 @@ class Engine:
         equilibrium structure does not depend on T, so rescaling removes the drift without
         biasing chi or xi_el. Returns the factor applied to the velocities.
         """
-        cx = self.vx - self.shear_rate * (self.y - 0.5 * self.L)
+        u = streaming_velocity_array(self.y, self.shear_rate, self.L)
+        cx = self.vx - u
         t_now = float(np.sum(self.m * (cx**2 + self.vy**2)) / self.m.sum())
         f = float(np.sqrt(T / t_now))
-        self.vx = np.ascontiguousarray(self.shear_rate * (self.y - 0.5 * self.L) + f * cx)
+        self.vx = np.ascontiguousarray(u + f * cx)
         self.vy = np.ascontiguousarray(f * self.vy)
         return f
 
     def kinetic_energy_peculiar(self) -> float:
         """(1/2) sum m |v - u(y)|^2, in m gamma_dot^2 d^2 (or m T0)."""
-        cx = self.vx - self.shear_rate * (self.y - 0.5 * self.L)
+        cx = self.vx - streaming_velocity_array(self.y, self.shear_rate, self.L)
         return 0.5 * float(np.sum(self.m * (cx**2 + self.vy**2)))
 
     def momentum_peculiar(self) -> np.ndarray:
         """sum m (v - u(y)), shape (2,). Conserved when sum m v_y = 0 (see tests)."""
-        cx = self.vx - self.shear_rate * (self.y - 0.5 * self.L)
+        cx = self.vx - streaming_velocity_array(self.y, self.shear_rate, self.L)
         return np.array([np.sum(self.m * cx), np.sum(self.m * self.vy)])

@@ -30,6 +30,7 @@ import numpy as np
 from granular import __version__
 from granular.contracts import (
     N_SF,
+    SF_COMP,
     SF_DISS,
     SF_OVL,
     SF_RES,
@@ -38,11 +39,13 @@ from granular.contracts import (
     SF_T,
     SF_TEMP,
     SI_CAND,
+    SI_CAPPED,
     SI_COLL,
     SI_CONT,
     SI_CONV,
     SI_ITER,
     SI_PERS,
+    SI_ROUNDS,
     SI_UPD,
     STRESS_COMPONENTS,
     STRESS_KINDS,
@@ -102,6 +105,9 @@ def _series_columns(step0, ser_f, ser_i, shear_rate):
         n_collisions=ser_i[:, SI_COLL].astype(np.int32),
         iterations=ser_i[:, SI_ITER].astype(np.int32),
         residual=ser_f[:, SF_RES],
+        complementarity=ser_f[:, SF_COMP],
+        near_rounds=ser_i[:, SI_ROUNDS].astype(np.int32),
+        near_capped=ser_i[:, SI_CAPPED].astype(bool),
         converged=ser_i[:, SI_CONV].astype(bool),
         max_overlap=ser_f[:, SF_OVL],
         dissipated=ser_f[:, SF_DISS],
@@ -547,6 +553,11 @@ def _accumulate(loop: dict, ser_f, ser_i) -> None:
     loop["unconverged"] += int((ser_i[:, SI_CONV] == 0).sum())
     loop["max_overlap"] = max(loop["max_overlap"], float(ser_f[:, SF_OVL].max()))
     loop["updates"] += int(ser_i[:, SI_UPD].sum())
+    # .get: a checkpoint written before these keys existed resumes too
+    loop["comp_sum"] = loop.get("comp_sum", 0.0) + float(ser_f[:, SF_COMP].sum())
+    loop["comp_max"] = max(loop.get("comp_max", 0.0), float(ser_f[:, SF_COMP].max()))
+    loop["near_capped"] = loop.get("near_capped", 0) + int(ser_i[:, SI_CAPPED].sum())
+    loop["near_rounds"] = loop.get("near_rounds", 0) + int(ser_i[:, SI_ROUNDS].sum())
 
 
 def _step_loop(p: RunParams, ctx: dict, out: Path, loop: dict, meta, progress, signals, log):
@@ -674,6 +685,11 @@ def _finish(p: RunParams, ctx: dict, out: Path, loop: dict, meta, stop, log) -> 
         "solver": {
             "iterations_mean": loop["iter_sum"] / ran,
             "iterations_max": loop["iter_max"],
+            # |min(P/mu, W P + q)|_inf / v_ref per step (granular.sim.solver.complementarity)
+            "complementarity_max": loop.get("comp_max", 0.0),
+            "complementarity_mean": loop.get("comp_sum", 0.0) / ran,
+            "near_rounds_mean": loop.get("near_rounds", 0) / ran,
+            "near_capped_steps": loop.get("near_capped", 0),
             "unconverged_steps": loop["unconverged"],
             "max_overlap": loop["max_overlap"],
             "contact_updates": loop["updates"],

@@ -13,20 +13,48 @@ SPEC section 2. One step goes from (x, v-) to (x+, v+). Candidate contacts carry
   The classification is made once, from the pre-step state; a closing pair is never
   handed the gap law (that would lose its approach speed and dissipate even at e = 1).
 
-- the reduced mass ``mu = m_i m_j / (m_i + m_j)``, for which the local update
+- the reduced mass ``mu = m_i m_j / (m_i + m_j) = 1 / W_aa``, for which the local update
   ``P <- max(0, P - mu w)`` is the exact solution of the one-contact problem.
 
-The solve groups candidates into connected clusters (union–find over grains). A cluster of
-one contact (an isolated binary collision) is solved in closed form by a single update;
-larger clusters iterate projected Gauss–Seidel sweeps until their residual is below ``tol``.
+All candidate state lives in one :data:`Candidates` record of arrays (allocated by
+:func:`candidate_arrays`), which the kernels unpack into plain local arrays before their
+loops (an inlined helper taking many arrays keeps reference-count traffic in the loop).
 
-Residual of a sweep (dimensionless): ``max(max_a |dP_a| / mu_a / v_ref,
-max_a |dP_a| / mean_a P_a)`` — the largest velocity-law violation corrected by the sweep
-relative to the typical approach speed ``v_ref``, and the largest impulse change relative
-to the cluster's mean impulse.
+**The solve** (:func:`solve_step`). Candidates are grouped into connected clusters
+(union–find over grains). A cluster of one contact (an isolated binary collision) is solved
+in closed form by a single update; larger clusters iterate projected Gauss–Seidel sweeps
+(over-relaxed with ``omega`` if they have at least ``SOR_MIN_CLUSTER`` contacts) until their
+sweep residual is below ``tol``.
+
+Open pairs near contact (the ``near`` list) take no part in that first solve; those the
+solved velocities would shut (``g + dt u_n+ < 0``) then join with the gap law
+(:func:`add_violated`), a *near-pair round*. Near jamming the pushes propagate through a
+chain of such pairs, one layer per round. Each round therefore sweeps only the clusters that
+gained a contact (warm: the impulses found so far stay), and at most ``ROUND_SWEEPS`` sweeps
+while pairs are still being added: intermediate problems are not converged, only the final
+one is (a round that adds nothing sweeps the clusters left unconverged to ``tol``, then
+looks for new violations again). At most ``ROUND_CAP`` rounds; a step that hits the cap is
+counted and its leftover violations show in the complementarity residual.
+
+**Sweep residual** (the stopping test, dimensionless): ``max(max_a |dP_a| / mu_a / v_ref,
+max_a |dP_a| / mean_a P_a)`` over a cluster's contacts — the largest velocity-law violation
+corrected by the sweep relative to the typical approach speed ``v_ref``, and the largest
+impulse change relative to the cluster's mean impulse. It is evaluated on every
+``CHECK_EVERY``-th sweep (and the last one allowed); the sweeps between run without
+bookkeeping.
+
+**Complementarity residual** (:func:`complementarity`, recorded per step, a statement about
+the answer rather than about the last sweep): with the Delassus operator ``W = H M^-1 H^T``
+and ``q`` the free relative normal velocity plus the law term ``b`` (so ``w = W P + q`` is
+``u_n+ + b``), ``r = max_a |min(W_aa P_a, w_a)| / v_ref`` over all candidates and all
+near pairs left out of the problem (``P = 0`` there, so they count only if violated,
+``w < 0``). ``W_aa P_a = P_a / mu_a`` puts the impulse in velocity units (Jacobi scaling),
+so ``r`` is zero exactly at a solution of the complementarity problem.
 """
 
 from __future__ import annotations
+
+from collections import namedtuple
 
 import numpy as np
 from numba import njit
@@ -38,36 +66,96 @@ OVERLAP_RELAX = 0.1
 # clusters of at least this many contacts are solved with over-relaxation omega (measured:
 # omega = 1.5 cuts sweeps 2-3x near jamming, and does not help small clusters)
 SOR_MIN_CLUSTER = 32
+# sweeps per near-pair round while pairs are still being added (see the module docstring)
+ROUND_SWEEPS = 4
+# near-pair rounds per step before giving up (counted in the series: ``near_capped``)
+ROUND_CAP = 200
+# the sweep residual is evaluated on every CHECK_EVERY-th sweep
+CHECK_EVERY = 4
+
+#: Candidate contacts of one step (structure of arrays, ``cap`` entries unless noted).
+Candidates = namedtuple(
+    "Candidates",
+    [
+        "pair",  # Verlet pair index (int64)
+        "i",  # grain i (int32)
+        "j",  # grain j (int32)
+        "nx",  # unit normal from i to j
+        "ny",
+        "dist",  # centre distance sigma_ij
+        "gap",  # g = dist - R_i - R_j before the step
+        "un",  # u_n- before the step (with the Lees-Edwards image velocity)
+        "img",  # Lees-Edwards image index of j seen from i (int8)
+        "gimg",  # img * gamma_dot * L: the image's x-velocity shift
+        "mu",  # reduced mass 1 / W_aa
+        "b",  # constant part of the velocity law
+        "P",  # impulse
+        "Pprev",  # previous step's impulse of the pair
+        "mark",  # 1: in a cluster that still needs sweeps (int8)
+        "order",  # solve order: contacts grouped by cluster (int64)
+        "root",  # cluster root grain of each contact (int64)
+        "near",  # Verlet indices of open pairs near contact; -1 once added (int64)
+        "near_un",  # their u_n- before the step
+        "parent",  # (N,) union-find over grains (int64)
+        "start",  # (N + 1,) counting-sort offsets by root grain (int64)
+    ],
+)
+
+
+@njit(cache=True)
+def candidate_arrays(cap, n):
+    """Allocate a :data:`Candidates` record for ``cap`` candidates among ``n`` grains."""
+    return Candidates(
+        np.empty(cap, dtype=np.int64),
+        np.empty(cap, dtype=np.int32),
+        np.empty(cap, dtype=np.int32),
+        np.empty(cap),
+        np.empty(cap),
+        np.empty(cap),
+        np.empty(cap),
+        np.empty(cap),
+        np.empty(cap, dtype=np.int8),
+        np.empty(cap),
+        np.empty(cap),
+        np.empty(cap),
+        np.empty(cap),
+        np.empty(cap),
+        np.zeros(cap, dtype=np.int8),
+        np.empty(cap, dtype=np.int64),
+        np.empty(cap, dtype=np.int64),
+        np.empty(cap, dtype=np.int64),
+        np.empty(cap),
+        np.zeros(n, dtype=np.int64),
+        np.zeros(n + 1, dtype=np.int64),
+    )
 
 
 @njit(inline="always", cache=True)
-def _record(
-    a, k, i, j, nx, ny, dist, g, un, img, mu, b, p_prev, p0,
-    c_pair, c_i, c_j, c_nx, c_ny, c_dist, c_gap, c_un, c_img, c_mu, c_b, c_P, c_Pprev,
-):  # fmt: skip
-    """Write candidate ``a`` (Verlet pair ``k``) into the structure-of-arrays."""
-    c_pair[a] = k
-    c_i[a] = i
-    c_j[a] = j
-    c_nx[a] = nx
-    c_ny[a] = ny
-    c_dist[a] = dist
-    c_gap[a] = g
-    c_un[a] = un
-    c_img[a] = img
-    c_mu[a] = mu
-    c_b[a] = b
-    c_Pprev[a] = p_prev
-    c_P[a] = p0
+def _record(C, a, k, i, j, nx, ny, dist, g, un, img, gdL, mu, b, p_prev, p0):
+    """Write candidate ``a`` (Verlet pair ``k``) into ``C``."""
+    C.pair[a] = k
+    C.i[a] = i
+    C.j[a] = j
+    C.nx[a] = nx
+    C.ny[a] = ny
+    C.dist[a] = dist
+    C.gap[a] = g
+    C.un[a] = un
+    C.img[a] = img
+    C.gimg[a] = img * gdL
+    C.mu[a] = mu
+    C.b[a] = b
+    C.Pprev[a] = p_prev
+    C.P[a] = p0
+    C.mark[a] = 0
 
 
 @njit(cache=True)
 def find_candidates(
-    x, y, vx, vy, rad, inv_m, pi, pj, pairP, L, delta, shear_rate, dt, e, eps_c, skin_c,
-    vmax_rel, c_pair, c_i, c_j, c_nx, c_ny, c_dist, c_gap, c_un, c_img, c_mu, c_b, c_P, c_Pprev,
-    warm_start, near, near_un,
+    C, x, y, vx, vy, rad, inv_m, pi, pj, pairP, L, delta, shear_rate, dt, e, eps_c, skin_c,
+    vmax_rel, warm_start,
 ):  # fmt: skip
-    """Fill the candidate arrays from the Verlet pairs; returns ``(nc, nn)``.
+    """Fill ``C`` from the Verlet pairs; returns ``(nc, nn)``.
 
     A pair is a candidate if ``g < dt max(0, -u_n-) + eps_c``: the free motion closes it
     (or it is closed, or all but closed). Open pairs with ``g < skin_c`` go to the ``near``
@@ -78,6 +166,8 @@ def find_candidates(
     the ``persistent`` flag.
     """
     gdL = shear_rate * L
+    near = C.near
+    near_un = C.near_un
     nc = 0
     nn = 0
     # no pair farther than this can be a candidate or near: skip its sqrt and divisions
@@ -108,24 +198,23 @@ def find_candidates(
                 b += OVERLAP_RELAX * g / dt
         else:
             b = g / dt
-        _record(nc, k, i, j, nx, ny, dist, g, un, img, 1.0 / (inv_m[i] + inv_m[j]), b,
-                pairP[k], pairP[k] if warm_start else 0.0, c_pair, c_i, c_j, c_nx, c_ny,
-                c_dist, c_gap, c_un, c_img, c_mu, c_b, c_P, c_Pprev)  # fmt: skip
+        mu = 1.0 / (inv_m[i] + inv_m[j])
+        _record(C, nc, k, i, j, nx, ny, dist, g, un, img, gdL, mu, b, pairP[k],
+                pairP[k] if warm_start else 0.0)  # fmt: skip
         nc += 1
     return nc, nn
 
 
 @njit(cache=True)
-def add_violated(
-    nc, nn, near, near_un, x, y, vx, vy, rad, inv_m, pi, pj, pairP, L, delta, shear_rate, dt,
-    c_pair, c_i, c_j, c_nx, c_ny, c_dist, c_gap, c_un, c_img, c_mu, c_b, c_P, c_Pprev,
-):  # fmt: skip
-    """Append near pairs that the solved velocities would shut (``g + dt u_n+ < 0``).
+def add_violated(C, nc, nn, x, y, vx, vy, rad, inv_m, pi, pj, pairP, L, delta, shear_rate, dt):
+    """Append near pairs that the current velocities would shut (``g + dt u_n+ < 0``).
 
-    They enter with the gap law ``b = g / dt`` (they were open under the free motion) and
-    ``P = 0``; their entry in ``near`` is set to -1. Returns the new candidate count.
+    They enter with the gap law ``b = g / dt`` (they were open under the free motion),
+    ``P = 0`` and ``mark = 1``; their entry in ``near`` is set to -1. Returns the new
+    candidate count.
     """
     gdL = shear_rate * L
+    near = C.near
     for q in range(nn):
         k = near[q]
         if k < 0:
@@ -139,9 +228,10 @@ def add_violated(
         ny = dy / dist
         unp = (vx[j] + img * gdL - vx[i]) * nx + (vy[j] - vy[i]) * ny
         if g + dt * unp < 0.0:
-            _record(nc, k, i, j, nx, ny, dist, g, near_un[q], img, 1.0 / (inv_m[i] + inv_m[j]),
-                    g / dt, pairP[k], 0.0, c_pair, c_i, c_j, c_nx, c_ny, c_dist, c_gap, c_un,
-                    c_img, c_mu, c_b, c_P, c_Pprev)  # fmt: skip
+            mu = 1.0 / (inv_m[i] + inv_m[j])
+            _record(C, nc, k, i, j, nx, ny, dist, g, C.near_un[q], img, gdL, mu, g / dt,
+                    pairP[k], 0.0)  # fmt: skip
+            C.mark[nc] = 1
             near[q] = -1
             nc += 1
     return nc
@@ -159,52 +249,127 @@ def _find(parent, a):
     return r
 
 
-@njit(inline="always", cache=True)
-def _update(a, c_i, c_j, c_nx, c_ny, c_img, c_mu, c_b, c_P, vx, vy, inv_m, gdL, omega):
-    """Local update of contact a (exact for omega = 1, over-relaxed above); returns dP."""
-    i = c_i[a]
-    j = c_j[a]
-    nx = c_nx[a]
-    ny = c_ny[a]
-    un = (vx[j] + c_img[a] * gdL - vx[i]) * nx + (vy[j] - vy[i]) * ny
-    p_old = c_P[a]
-    p_new = p_old - omega * c_mu[a] * (un + c_b[a])
-    if p_new < 0.0:
-        p_new = 0.0
-    dp = p_new - p_old
-    if dp != 0.0:
-        c_P[a] = p_new
-        vx[i] -= dp * nx * inv_m[i]
-        vy[i] -= dp * ny * inv_m[i]
-        vx[j] += dp * nx * inv_m[j]
-        vy[j] += dp * ny * inv_m[j]
-    return dp
+@njit(cache=True)
+def _clusters(C, nc, by_cluster, only_marked):
+    """Group candidates ``0..nc-1`` by connected cluster into ``C.order``; returns the count.
+
+    ``C.root[a]`` becomes the cluster's root grain (0 for all if not ``by_cluster``: one
+    cluster). Contacts of a cluster are contiguous in ``C.order`` and in increasing index
+    within it (a stable counting sort by root). With ``only_marked``, only the clusters
+    holding a contact with ``C.mark == 1`` are listed (their contacts all get ``mark = 1``).
+    """
+    ci = C.i
+    cj = C.j
+    root = C.root
+    parent = C.parent
+    start = C.start
+    order = C.order
+    mark = C.mark
+    n = parent.shape[0]
+    if by_cluster:
+        for a in range(nc):
+            parent[ci[a]] = ci[a]
+            parent[cj[a]] = cj[a]
+        for a in range(nc):
+            ri = _find(parent, ci[a])
+            rj = _find(parent, cj[a])
+            if ri != rj:
+                if ri < rj:
+                    parent[rj] = ri
+                else:
+                    parent[ri] = rj
+        for a in range(nc):
+            root[a] = _find(parent, ci[a])
+    else:
+        parent[0] = 0
+        for a in range(nc):
+            root[a] = 0
+    # start[r + 1] counts the listed contacts of root r; a root is listed if flagged in
+    # parent (reused: after the finds, parent[r] == r for every root; -1 marks "listed")
+    if only_marked:
+        for a in range(nc):
+            if mark[a]:
+                parent[root[a]] = -1
+    for r in range(n + 1):
+        start[r] = 0
+    for a in range(nc):
+        if not only_marked or parent[root[a]] == -1:
+            start[root[a] + 1] += 1
+    for r in range(n):
+        start[r + 1] += start[r]
+    m = start[n]
+    for a in range(nc):
+        if not only_marked or parent[root[a]] == -1:
+            r = root[a]
+            order[start[r]] = a
+            start[r] += 1
+            mark[a] = 1
+    return m
 
 
 @njit(cache=True)
-def _sweeps(idx, s0, s1, c_i, c_j, c_nx, c_ny, c_img, c_mu, c_b, c_P, vx, vy, inv_m, gdL,
-            tol, max_iter, vref, omega):  # fmt: skip
-    """Gauss–Seidel sweeps over contacts ``idx[s0:s1]`` until converged.
+def _sweeps(order, s0, s1, ci, cj, cnx, cny, cgimg, cmu, cb, cP, vx, vy, inv_m, tol,
+            max_sweeps, vref, omega, check):  # fmt: skip
+    """Projected Gauss–Seidel sweeps over contacts ``order[s0:s1]`` until converged.
 
+    Each local update is ``P_a <- max(0, P_a - omega mu_a w_a)`` with ``w_a = u_n+ + b_a``
+    (exact for omega = 1), applied to ``vx, vy`` at once. The sweep residual (module
+    docstring) is evaluated on every ``check``-th sweep and on sweep ``max_sweeps``.
     Returns ``(sweeps, residual, converged)``.
     """
     it = 0
     res = np.inf
-    while it < max_iter:
+    while it < max_sweeps:
         it += 1
+        if it % check != 0 and it < max_sweeps:
+            # a sweep without bookkeeping: plain local arrays, arithmetic written out
+            for s in range(s0, s1):
+                a = order[s]
+                i = ci[a]
+                j = cj[a]
+                nx = cnx[a]
+                ny = cny[a]
+                un = (vx[j] + cgimg[a] - vx[i]) * nx + (vy[j] - vy[i]) * ny
+                p_old = cP[a]
+                p_new = p_old - omega * cmu[a] * (un + cb[a])
+                if p_new < 0.0:
+                    p_new = 0.0
+                dp = p_new - p_old
+                if dp != 0.0:
+                    cP[a] = p_new
+                    vx[i] -= dp * nx * inv_m[i]
+                    vy[i] -= dp * ny * inv_m[i]
+                    vx[j] += dp * nx * inv_m[j]
+                    vy[j] += dp * ny * inv_m[j]
+            continue
         maxv = 0.0
         maxdp = 0.0
         sump = 0.0
         for s in range(s0, s1):
-            a = idx[s]
-            dp = _update(a, c_i, c_j, c_nx, c_ny, c_img, c_mu, c_b, c_P, vx, vy, inv_m, gdL, omega)
+            a = order[s]
+            i = ci[a]
+            j = cj[a]
+            nx = cnx[a]
+            ny = cny[a]
+            un = (vx[j] + cgimg[a] - vx[i]) * nx + (vy[j] - vy[i]) * ny
+            p_old = cP[a]
+            p_new = p_old - omega * cmu[a] * (un + cb[a])
+            if p_new < 0.0:
+                p_new = 0.0
+            dp = p_new - p_old
+            if dp != 0.0:
+                cP[a] = p_new
+                vx[i] -= dp * nx * inv_m[i]
+                vy[i] -= dp * ny * inv_m[i]
+                vx[j] += dp * nx * inv_m[j]
+                vy[j] += dp * ny * inv_m[j]
             adp = abs(dp)
             if adp > maxdp:
                 maxdp = adp
-            v = adp / c_mu[a]
+            v = adp / cmu[a]
             if v > maxv:
                 maxv = v
-            sump += c_P[a]
+            sump += p_new
         res = maxv / vref
         if maxdp > 0.0:
             r2 = maxdp * (s1 - s0) / sump if sump > 0.0 else np.inf
@@ -216,80 +381,159 @@ def _sweeps(idx, s0, s1, c_i, c_j, c_nx, c_ny, c_img, c_mu, c_b, c_P, vx, vy, in
 
 
 @njit(cache=True)
-def solve(nc, c_i, c_j, c_nx, c_ny, c_img, c_mu, c_b, c_P, vx, vy, inv_m, gdL, tol,
-          max_iter, vref, by_cluster, parent, idx, apply_start, omega):  # fmt: skip
-    """Solve the frictionless contact problem for the ``nc`` candidates in place.
+def _solve_listed(C, m, vx, vy, inv_m, tol, max_sweeps, vref, by_cluster, omega, check):
+    """Solve each cluster listed in ``C.order[:m]`` (grouped by ``C.root``), warm.
 
-    On entry ``vx, vy`` are the free (pre-step) velocities and ``c_P`` the warm-start
-    impulses; on exit ``c_P`` are the impulses and ``vx, vy`` the post-step velocities,
-    ``v+ = v- + M^-1 H^T P``. ``parent`` (N,) and ``idx`` (>= nc,) are work arrays. With
-    ``apply_start`` False the velocities already include the impulses ``c_P`` (a re-solve).
-    ``omega`` is the over-relaxation factor of projected SOR (1 = plain Gauss–Seidel).
-
+    A one-contact cluster gets its closed-form update (if ``by_cluster``); others get
+    :func:`_sweeps`. Converged clusters get ``mark = 0``; unconverged ones keep ``mark = 1``.
     Returns ``(max_sweeps, worst_residual, all_converged, contact_updates)``.
     """
-    for a in range(nc):  # warm start: apply the guessed impulses
-        p = c_P[a] if apply_start else 0.0
-        if p != 0.0:
-            i = c_i[a]
-            j = c_j[a]
-            vx[i] -= p * c_nx[a] * inv_m[i]
-            vy[i] -= p * c_ny[a] * inv_m[i]
-            vx[j] += p * c_nx[a] * inv_m[j]
-            vy[j] += p * c_ny[a] * inv_m[j]
-    if nc == 0:
-        return 0, 0.0, True, 0
-    if not by_cluster:
-        for a in range(nc):
-            idx[a] = a
-        it, res, ok = _sweeps(idx, 0, nc, c_i, c_j, c_nx, c_ny, c_img, c_mu, c_b, c_P, vx, vy,
-                              inv_m, gdL, tol, max_iter, vref, omega)  # fmt: skip
-        return it, res, ok, it * nc
-
-    for a in range(nc):
-        parent[c_i[a]] = c_i[a]
-        parent[c_j[a]] = c_j[a]
-    for a in range(nc):
-        ri = _find(parent, c_i[a])
-        rj = _find(parent, c_j[a])
-        if ri != rj:
-            if ri < rj:
-                parent[rj] = ri
-            else:
-                parent[ri] = rj
-    roots = np.empty(nc, dtype=np.int64)
-    for a in range(nc):
-        roots[a] = _find(parent, c_i[a])
-    order = np.argsort(roots, kind="mergesort")
-    for a in range(nc):
-        idx[a] = order[a]
+    order = C.order
+    root = C.root
+    ci = C.i
+    cj = C.j
+    cnx = C.nx
+    cny = C.ny
+    cgimg = C.gimg
+    cmu = C.mu
+    cb = C.b
+    cP = C.P
+    mark = C.mark
     max_it = 0
     worst = 0.0
     all_ok = True
     updates = 0
     s0 = 0
-    while s0 < nc:
+    while s0 < m:
         s1 = s0 + 1
-        r = roots[idx[s0]]
-        while s1 < nc and roots[idx[s1]] == r:
+        r = root[order[s0]]
+        while s1 < m and root[order[s1]] == r:
             s1 += 1
-        if s1 - s0 == 1:
+        if s1 - s0 == 1 and by_cluster:
             # isolated binary collision: one exact update is the closed-form solution
-            _update(idx[s0], c_i, c_j, c_nx, c_ny, c_img, c_mu, c_b, c_P, vx, vy, inv_m, gdL, 1.0)
-            updates += 1
-            if max_it < 1:
-                max_it = 1
+            _sweeps(order, s0, s1, ci, cj, cnx, cny, cgimg, cmu, cb, cP, vx, vy, inv_m, tol, 1,
+                    vref, 1.0, 1)  # fmt: skip
+            it, res, ok = 1, 0.0, True
         else:
             # over-relaxation pays only on large (dense, percolating) clusters
             om = omega if s1 - s0 >= SOR_MIN_CLUSTER else 1.0
-            it, res, ok = _sweeps(idx, s0, s1, c_i, c_j, c_nx, c_ny, c_img, c_mu, c_b, c_P, vx,
-                                  vy, inv_m, gdL, tol, max_iter, vref, om)  # fmt: skip
-            updates += it * (s1 - s0)
-            if it > max_it:
-                max_it = it
-            if res > worst:
-                worst = res
-            if not ok:
-                all_ok = False
+            it, res, ok = _sweeps(order, s0, s1, ci, cj, cnx, cny, cgimg, cmu, cb, cP, vx, vy,
+                                  inv_m, tol, max_sweeps, vref, om, check)  # fmt: skip
+        updates += it * (s1 - s0)
+        if it > max_it:
+            max_it = it
+        if res > worst:
+            worst = res
+        if ok:
+            for s in range(s0, s1):
+                mark[order[s]] = 0
+        else:
+            all_ok = False
         s0 = s1
     return max_it, worst, all_ok, updates
+
+
+@njit(cache=True)
+def apply_impulses(C, nc, vx, vy, inv_m):
+    """``v <- v + M^-1 H^T P`` for the impulses ``C.P[:nc]`` (the warm start)."""
+    for a in range(nc):
+        p = C.P[a]
+        if p != 0.0:
+            i = C.i[a]
+            j = C.j[a]
+            vx[i] -= p * C.nx[a] * inv_m[i]
+            vy[i] -= p * C.ny[a] * inv_m[i]
+            vx[j] += p * C.nx[a] * inv_m[j]
+            vy[j] += p * C.ny[a] * inv_m[j]
+
+
+@njit(cache=True)
+def solve_step(
+    C, nc, nn, x, y, vx, vy, rad, inv_m, pi, pj, pairP, L, delta, shear_rate, dt, tol,
+    max_iter, vref, by_cluster, omega,
+):  # fmt: skip
+    """Solve the step's frictionless contact problem in place (module docstring).
+
+    On entry ``vx, vy`` are the free (pre-step) velocities and ``C.P[:nc]`` the warm-start
+    impulses of the ``nc`` candidates; ``C.near[:nn]`` the open near pairs. On exit ``C.P``
+    holds the impulses of the (grown) candidate set and ``vx, vy`` the post-step velocities
+    ``v+ = v- + M^-1 H^T P``.
+
+    Returns ``(nc, sweeps, residual, converged, contact_updates, rounds, capped)``: the final
+    candidate count, the sweeps of the slowest cluster summed over the near-pair rounds, the
+    worst sweep residual of the last sweeps, whether every cluster met ``tol`` within
+    ``max_iter`` sweeps, the number of contact updates, the near-pair rounds and whether
+    they hit ``ROUND_CAP``.
+    """
+    apply_impulses(C, nc, vx, vy, inv_m)
+    if nc == 0 and nn == 0:
+        return 0, 0, 0.0, True, 0, 0, False
+    m = _clusters(C, nc, by_cluster, False)
+    iters, resid, ok, updates = _solve_listed(C, m, vx, vy, inv_m, tol, max_iter, vref,
+                                              by_cluster, omega, CHECK_EVERY)  # fmt: skip
+    if not ok:  # a cluster at the sweep cap: count it, do not sweep it again
+        for a in range(nc):
+            C.mark[a] = 0
+    rounds = 0
+    capped = False
+    pending = False  # clusters left unconverged by a capped round
+    while True:
+        nc_new = add_violated(C, nc, nn, x, y, vx, vy, rad, inv_m, pi, pj, pairP, L, delta,
+                              shear_rate, dt)  # fmt: skip
+        grew = nc_new > nc
+        nc = nc_new
+        if not grew and not pending:
+            break
+        if rounds == ROUND_CAP:
+            capped = True
+            break
+        rounds += 1
+        m = _clusters(C, nc, by_cluster, True)
+        # while pairs are still joining, a few sweeps spread the pushes one layer further;
+        # the set has stopped growing: converge (the sweeps left of max_iter)
+        lim = ROUND_SWEEPS if grew else max(1, max_iter - iters)
+        it, res, ok2, upd = _solve_listed(C, m, vx, vy, inv_m, tol, lim, vref, by_cluster,
+                                          omega, CHECK_EVERY)  # fmt: skip
+        iters += it
+        resid = res
+        updates += upd
+        pending = not ok2
+        if not ok2 and not grew:  # at the sweep cap
+            ok = False
+            pending = False
+            for a in range(nc):
+                C.mark[a] = 0
+    return nc, iters, resid, ok, updates, rounds, capped
+
+
+@njit(cache=True)
+def complementarity(C, nc, nn, x, y, vx, vy, rad, pi, pj, L, delta, shear_rate, dt, vref):
+    """True complementarity residual ``max_a |min(P_a / mu_a, w_a)| / v_ref`` (docstring).
+
+    Over the ``nc`` candidates (``w = u_n+ + b``) and the near pairs still out of the
+    problem (``P = 0``, ``w = g / dt + u_n+``), with the post-step velocities ``vx, vy``.
+    Dimensionless; 0 at an exact solution.
+    """
+    gdL = shear_rate * L
+    r = 0.0
+    for a in range(nc):
+        i = C.i[a]
+        j = C.j[a]
+        w = (vx[j] + C.gimg[a] - vx[i]) * C.nx[a] + (vy[j] - vy[i]) * C.ny[a] + C.b[a]
+        pv = C.P[a] / C.mu[a]
+        c = abs(pv if pv < w else w)
+        if c > r:
+            r = c
+    for q in range(nn):
+        k = C.near[q]
+        if k < 0:
+            continue
+        i = pi[k]
+        j = pj[k]
+        dx, dy, img = pair_separation(x[i], y[i], x[j], y[j], L, delta)
+        dist = np.sqrt(dx * dx + dy * dy)
+        g = dist - rad[i] - rad[j]
+        w = g / dt + ((vx[j] + img * gdL - vx[i]) * dx + (vy[j] - vy[i]) * dy) / dist
+        if -w > r:
+            r = -w
+    return r / vref
