@@ -1,6 +1,11 @@
-# Software of every rule: the granular package and its dependencies (pyproject.toml).
-# Used only with `--software-deployment-method conda` (`--sdm conda`); the default is the
-# environment snakemake runs in, where `pip install -e .` has installed `granular`.
+# Software of every rule: the dependencies of the granular package (pyproject.toml; the
+# versions the project measured are pinned in constraints.txt). Used only with
+# `--software-deployment-method conda` (`--sdm conda`); the default is the environment
+# snakemake runs in, where `pip install -e ".[workflow]"` has installed `granular`.
+# The package itself is installed by granular.post-deploy.sh from GRANULAR_SOURCE (set by
+# workflow/Snakefile to the repository root): snakemake copies this file to
+# .snakemake/conda/<hash>.yaml before conda reads it, so a relative path here would resolve
+# from there (the old `-e ../..` worked only because both folders are two levels deep).
 channels:
   - conda-forge
 dependencies:
@@ -12,6 +17,3 @@ dependencies:
   - pyarrow>=14
   - matplotlib>=3.8
   - pip
-  - pip:
-      # the repository root, two levels above this file
-      - -e ../..
