@@ -1,4 +1,5 @@
-"""Grain forces, Lees-Edwards pair distances, C(r) and xi (observables.force_correlation)."""
+"""Grain forces, Lees-Edwards pair distances, shells, C_k and its sum rule, the cell list, block
+errors and the ell fit (observables.force_correlation; docs/xi.md)."""
 
 import itertools
 
@@ -13,56 +14,121 @@ def test_grain_forces_are_scalar_sums():
     assert f.tolist() == [2.0, 5.0, 3.0, 0.0]
 
 
+def shell_of(edges, rho):
+    return int(np.searchsorted(edges, rho, side="right") - 1)
+
+
 def test_pair_distance_across_lees_edwards_boundary():
     box, delta = 10.0, 3.0
-    edges = forces.r_bins(box, 0.05)
-    # b's image below the box is at (x_b - delta, y_b - L) = (5, -0.21): 0.42 from a
-    X, Y, F = np.array([[5.0, 8.0]]), np.array([[0.21, 9.79]]), np.array([[1.0, 2.0]])
-    s = forces.pair_step_sums(X, Y, F, np.array([delta]), box, edges)
+    edges = forces.shell_edges(box, 1.0, width=0.25)
     nb = edges.size - 1
-    k = int(np.nonzero(s[0, 2 * nb : 3 * nb])[0][0])
-    assert edges[k] <= 0.42 < edges[k + 1]
-    assert s[0, k] == 2.0 and s[0, nb + k] == 3.0
-    # without the offset the nearest image is hypot(3, 0.42) away
+    # b's image below the box is at (x_b - delta, y_b - L) = (5, -0.6): 0.81 from a
+    X, Y, F = np.array([[5.0, 8.0]]), np.array([[0.21, 9.4]]), np.array([[1.0, 2.0]])
+    s = forces.pair_step_sums(X, Y, F, np.array([delta]), box, edges)
+    k = int(np.nonzero(s[0, nb : 2 * nb])[0][0])
+    assert k == shell_of(edges, 0.81)
+    # df about the step's mean (1.5): -0.5 * 0.5; V = 0.5
+    assert s[0, k] == pytest.approx(-0.25) and s[0, 2 * nb] == pytest.approx(0.5)
+    # without the offset the nearest image is hypot(3, 0.81) away
     s0 = forces.pair_step_sums(X, Y, F, np.array([0.0]), box, edges)
-    k0 = int(np.nonzero(s0[0, 2 * nb : 3 * nb])[0][0])
-    assert edges[k0] <= np.hypot(3.0, 0.42) < edges[k0 + 1]
+    assert int(np.nonzero(s0[0, nb : 2 * nb])[0][0]) == shell_of(edges, np.hypot(3.0, 0.81))
+
+
+def test_standard_shells_are_centred_on_integers():
+    edges = forces.shell_edges(40.0, 1.2)
+    assert edges[0] == 0.5 and np.all(np.diff(edges) == 1.0)
+    assert forces.shell_centres(edges)[:3].tolist() == [1.0, 2.0, 3.0]
+    assert edges[-1] <= min(20.0 / 1.2, forces.K_MAX_RHO)
 
 
 def brute_correlation(X, Y, F, box, edges):
-    """C(r) by explicit loops over steps and pairs (no Lees-Edwards offset)."""
-    fbar = F.mean()
-    var = F.var()
+    """C_k by explicit loops (no Lees-Edwards offset): df about each step's mean, pooled
+    sums, plus the finite-N sum rule 1/(N - 1)."""
+    n = X.shape[1]
     num = np.zeros(edges.size - 1)
     cnt = np.zeros(edges.size - 1)
+    var = 0.0
     for t in range(X.shape[0]):
-        for a, b in itertools.combinations(range(X.shape[1]), 2):
+        df = F[t] - F[t].mean()
+        var += np.sum(df * df) / n
+        for a, b in itertools.combinations(range(n), 2):
             dx = (X[t, b] - X[t, a] + box / 2) % box - box / 2
             dy = (Y[t, b] - Y[t, a] + box / 2) % box - box / 2
-            r = np.hypot(dx, dy)
-            k = np.searchsorted(edges, r, side="right") - 1
-            if k < edges.size - 1:
-                num[k] += (F[t, a] - fbar) * (F[t, b] - fbar)
+            k = shell_of(edges, np.hypot(dx, dy))
+            if 0 <= k < edges.size - 1:
+                num[k] += df[a] * df[b]
                 cnt[k] += 1
-    return np.where(cnt > 0, num / np.maximum(cnt, 1) / var, 0.0)
+    S = X.shape[0]
+    return (num / S) / ((cnt / S) * (var / S)) + 1.0 / (n - 1)
 
 
 def test_correlation_function_matches_brute_force():
     rng = np.random.default_rng(3)
-    box, S, n = 6.0, 3, 25
+    box, S, n = 8.0, 3, 25
     X, Y = rng.uniform(0, box, (S, n)), rng.uniform(0, box, (S, n))
     F = rng.exponential(1.0, (S, n)) * (rng.uniform(size=(S, n)) < 0.6)
-    edges = forces.r_bins(box, 0.25)
+    edges = forces.shell_edges(box, 1.0)
     m = forces.pair_step_sums(X, Y, F, np.zeros(S), box, edges).mean(axis=0)
     got = forces.correlation_from_sums(m, edges.size - 1)
     assert got == pytest.approx(brute_correlation(X, Y, F, box, edges), abs=1e-12)
 
 
-def test_correlation_length_windows():
-    edges = np.array([0.0, 0.5, 1.0, 1.5, 2.0])
-    C = np.array([0.2, -0.1, 0.4, 0.1])
-    assert forces.correlation_length(edges, C) == pytest.approx(0.5 * (0.2 + 0.4 + 0.1))
-    assert forces.correlation_length(edges, C, 1.5) == pytest.approx(0.05)  # centre 1.75 only
+def test_sum_rule_over_all_pairs():
+    """sum_i df_i = 0 at every step, so the df_i df_j of all pairs add up to -V/2: with
+    every pair inside the shells, sum_k n_k (C_k - 1/(N-1)) = -N/2."""
+    rng = np.random.default_rng(5)
+    box, n = 100.0, 64
+    # a jittered 8 x 8 lattice of spacing 1: every pair at 0.6 < r < 11 (inside the shells)
+    gx, gy = np.meshgrid(np.arange(8.0), np.arange(8.0))
+    X = 40 + gx.ravel() + rng.uniform(-0.1, 0.1, (4, n))
+    Y = 40 + gy.ravel() + rng.uniform(-0.1, 0.1, (4, n))
+    F = rng.exponential(1.0, (4, n))
+    edges = forces.shell_edges(box, 1.0, rho_max=15.5)
+    sums = forces.pair_step_sums(X, Y, F, np.zeros(4), box, edges)
+    nsh = edges.size - 1
+    assert np.all(sums[:, nsh : 2 * nsh].sum(axis=1) == n * (n - 1) / 2)
+    m = sums.mean(axis=0)
+    C = forces.correlation_from_sums(m, nsh)
+    K = m[nsh : 2 * nsh]
+    ok = K > 0
+    assert np.sum(K[ok] * (C[ok] - 1 / (n - 1))) == pytest.approx(-n / 2, rel=1e-10)
+
+
+def test_cell_list_equals_all_pairs():
+    """The cell list (used when the box holds >= 5 cells of rcut/2) visits every pair within
+    the last shell exactly once, across the Lees-Edwards boundary too."""
+    rng = np.random.default_rng(9)
+    box, S, n = 60.0, 3, 1200
+    X, Y = rng.uniform(0, box, (S, n)), rng.uniform(0, box, (S, n))
+    D = rng.uniform(0.8, 1.2, (S, n))
+    F = rng.exponential(1.0, (S, n))
+    deltas = np.array([0.0, 17.3, 59.1])
+    edges = forces.shell_edges(box, 1.224)
+    assert int(2 * box // (edges[-1] * D.max())) >= 5  # the cell list is really used
+    a = forces.pair_step_sums(X, Y, F, deltas, box, edges, D, cells=True)
+    b = forces.pair_step_sums(X, Y, F, deltas, box, edges, D, cells=False)
+    assert a == pytest.approx(b, rel=1e-10, abs=1e-9)
+
+
+def test_block_delta_of_a_mean_is_the_block_error():
+    rng = np.random.default_rng(2)
+    x = rng.standard_normal(400)
+    v, e, nb = forces.block_delta(lambda m: [m[0]], x[:, None])
+    bm = x.reshape(20, 20).mean(axis=1)
+    assert nb == 20 and v[0] == pytest.approx(x.mean())
+    assert e[0] == pytest.approx(bm.std(ddof=1) / np.sqrt(20))
+
+
+def test_ell_upper_bound_formula():
+    # C_a = 0.2 at the contact shell, C_2 below 3 sigma: ell < 1 / ln(0.2 / (3 sigma))
+    assert forces._ell_bound(0.2, 1.0, 2.0, 0.002) == pytest.approx(1 / np.log(100.0))
+    assert forces._ell_bound(-0.1, 1.0, 2.0, 0.002) == 0.0
+    assert np.isnan(forces._ell_bound(0.001, 1.0, 2.0, 0.002))
+
+
+def test_weighted_fit_of_an_exact_exponential():
+    rho = np.arange(2.0, 7.0)
+    assert forces._wls_ell(0.3 * np.exp(-rho / 1.7), rho, np.ones(5)) == pytest.approx(1.7)
 
 
 def test_force_histogram_density():
@@ -73,11 +139,10 @@ def test_force_histogram_density():
     assert np.sum(dens * np.diff(edges)) == pytest.approx(0.75)
 
 
-def test_pairs_are_binned_by_reduced_distance():
-    # two small grains (d = 0.8) in contact at r = 0.8: rho = r / sigma_ij = 1
-    edges = forces.r_bins(10.0, 0.1)
-    X, Y, F, D = (np.array([v]) for v in ([1.0, 1.8], [1.0, 1.0], [1.0, 1.0], [0.8, 0.8]))
+def test_pairs_are_shelled_by_reduced_distance():
+    # two small grains (d = 0.8) at r = 1.25: rho = 1.5625, shell 2 (it would be shell 1 by r)
+    edges = forces.shell_edges(10.0, 1.0)
+    X, Y, F, D = (np.array([v]) for v in ([1.0, 2.25], [1.0, 1.0], [1.0, 2.0], [0.8, 0.8]))
     s = forces.pair_step_sums(X, Y, F, np.zeros(1), 10.0, edges, D)
     nb = edges.size - 1
-    k = int(np.nonzero(s[0, 2 * nb : 3 * nb])[0][0])
-    assert edges[k] <= 1.0 + 1e-9 and edges[k + 1] > 1.0
+    assert int(np.nonzero(s[0, nb : 2 * nb])[0][0]) == 1

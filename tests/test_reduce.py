@@ -87,8 +87,9 @@ def test_synthetic_cell_values(shear_obs):
     g = r * (1 - r**L) / (1 - r)
     assert obs["rhs_p_span"] == pytest.approx(g)
     assert obs["rhs_p_span_lin"] == pytest.approx(L * r)
-    # no equilibrium run: the headline (corr) estimator is undefined
-    assert math.isnan(obs["xi_ratio_corr"]) and math.isnan(obs["rhs_p"])
+    # the headline (corr) estimator needs no equilibrium run: xi/xi_el = 1 + ell (docs/xi.md)
+    assert obs["xi_ratio_corr"] == pytest.approx(1 + obs["xi_corr"])
+    assert obs["rhs_p"] == obs["rhs_p_corr"]
     # solver statistics over the averaged steps
     steps = np.arange(TRANSIENT, N_STEPS)
     assert obs["iterations_max"] == 7
@@ -136,8 +137,8 @@ def test_equilibrium_run_and_sheared_cell_with_it(cells):
     obs = json.loads(out.read_text())
     assert (cells / "shear_with_eq.distributions.json").exists()
     assert obs["chi_source"] == "equilibrium" and obs["chi"] == pytest.approx(eq["chi"])
-    assert obs["xi_ratio_corr"] == pytest.approx(obs["xi_corr"] / eq["xi_el_corr"])
-    assert obs["xi_ratio_corr_err"] > 0
+    assert obs["xi_ratio_corr"] == pytest.approx(1 + obs["xi_corr"])
+    assert obs["xi_el_corr"] == eq["xi_el_corr"]  # reported beside it, for reference
     # headline rhs: closed forms at L = xi_ratio_corr - 1 with r = q = 0.4
     L = obs["xi_ratio_corr"] - 1
     assert obs["rhs_p"] == pytest.approx(force_network.rhs_p(2.0, 1.2, L), rel=1e-9)
@@ -158,7 +159,7 @@ def test_cli_writes_json_with_null_for_nan(cells):
         raise AssertionError(f"non-JSON constant {name}")
 
     obs = json.loads(text, parse_constant=no_constants)
-    assert obs["xi_ratio_corr"] is None and obs["z"] == pytest.approx(1.2)
+    assert obs["xi_el_corr"] is None and obs["z"] == pytest.approx(1.2)
     assert not list((cells / "shear").glob(".*tmp"))  # atomic write leaves no temporary
 
 

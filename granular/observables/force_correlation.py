@@ -1,4 +1,5 @@
-"""Contact-force distribution and spatial correlations of grain forces (SPEC section 4, xi (c)).
+"""Contact-force distribution and the spatial correlation of grain forces (SPEC section 4,
+xi (c); definitions fixed in advance in docs/xi.md, issue 11).
 
 * ``P(f)``: histogram of ``f = F / <F>`` over all contacts with P > 0 of the sampled steps
   (``<F>`` the mean over the same contacts); density normalised over all contacts (the
@@ -7,25 +8,20 @@
   of magnitudes: the vector sum is the grain's momentum change per step and vanishes for a
   grain squeezed in a chain, which is exactly where forces are large). Grains without a
   contact have ``f_i = 0`` and are included.
-* ``C(r) = <df_i df_j>_{pairs in bin} / <df^2>``, ``df = f - <f>`` with ``<f>`` the mean over
-  all grains and sampled steps, unordered pairs of distinct grains, Lees-Edwards minimum image.
-  Pairs are binned by the *reduced* distance ``rho = |r_ij| / sigma_ij``, with
-  ``sigma_ij = (d_i + d_j) / 2`` the contact distance, so every contact falls at rho = 1
-  whatever the two sizes (for the mean diameter 1, rho ~ r). Why: binned by r, the contacts of
-  a polydisperse packing spread over r = 0.8 .. 1.2 where few pairs exist at all, the
-  per-bin average then divides by tiny pair counts, and xi is dominated by rare small-small
-  collisions (on a test equilibrium run xi_el tripled when the bin width went from 0.05 to
-  0.2). With rho the contact shell is well populated and, for binary collisions, the peak
-  area is ``~ 1 / (2 pi n g(1))``, independent of the bin width and of the collision rate.
-* ``xi = integral of max(C, 0) drho`` over a window. Headline window ``[0, rho_max]``
-  (``rho_max = (L/2) / d_max``, so every bin is complete under the minimum image): it
-  includes the contact peak, so that for purely binary contacts ``xi`` is the area of that
-  peak and ``xi / xi_el = 1`` means networks of two grains, as the paper states; longer
-  networks add positive correlation at larger rho. The alternative ``tail`` window
-  ``[1.5, rho_max]`` (SPEC's literal "beyond the contact peak": 1.5 is past the first minimum
-  of g) is reported too; for a binary gas it is pure noise, so its ratio is ill-defined in
-  the dilute limit. ``max(C, 0)`` of noise is positive on average, so both carry a small
-  positive bias ~ ``sum_bins std(C) drho / sqrt(2 pi)``.
+* Fluctuations about each step's own mean, ``df_i = f_i - mean_g f_g(t)``.
+* Shells of the reduced distance ``rho = r_ij / sigma_ij`` (``sigma_ij = (d_i + d_j)/2``,
+  Lees-Edwards minimum image), unit width, centred on integers: shell k holds
+  ``k - 1/2 <= rho < k + 1/2`` (no edge at contact, rho = 1). :func:`shell_edges` also makes
+  shifted or narrower shells, for the robustness tests.
+* ``C_k = <A_k> / (<n_k> <V> / N) + 1/(N - 1)`` with the per-step sums ``A_k = sum over pairs
+  in shell k of df_i df_j``, ``n_k`` their number, ``V = sum_i df_i^2``: the last term is the
+  finite-N sum rule (``sum_i df_i = 0`` makes the all-pairs mean of ``df_i df_j`` exactly
+  ``-<df^2>/(N-1)``), so an uncorrelated field gives ``C_k = 0``.
+* Errors: delta method on :data:`N_BLOCKS` contiguous time blocks (:func:`block_delta`).
+* The length ``ell`` (:func:`ell_estimate`): weighted fit of ``ln C_k = a - rho_k / ell`` over
+  the shells beyond the contact shell (lower edge >= 1.5) up to ``k*``, the last of the
+  contiguous run with ``C_k > 3 sigma_k``; an upper bound when fewer than 3 shells qualify.
+  ``xi/xi_el = 1 + ell`` (ell in units of sigma_ij).
 
 All in units of the mean diameter (lengths) and m gamma_dot^2 d (forces).
 """
@@ -37,7 +33,11 @@ import math
 import numba as nb
 import numpy as np
 
-XI_WINDOWS = {"full": 0.0, "tail": 1.5}  # lower ends; the upper end is L/2
+K_MAX_RHO = 10.5  # largest reduced distance of any shell (shells 1..10; docs/xi.md)
+N_BLOCKS = 20  # contiguous time blocks of every corr error
+FIT_LOWER_EDGE = 1.5  # fitted shells lie entirely beyond the contact shell [0.5, 1.5)
+SIGNIFICANCE = 3.0  # a shell qualifies while C_k > 3 sigma_k
+MIN_FIT_SHELLS = 3  # fewer qualifying shells: an upper bound
 
 
 def grain_forces(i, j, force, n_grains) -> np.ndarray:
@@ -67,96 +67,301 @@ def force_density(edges, counts, overflow=0) -> np.ndarray:
     return counts / (total * np.diff(edges)) if total > 0 else np.full(counts.size, math.nan)
 
 
-def r_bins(box: float, dr: float = 0.1, d_max: float = 1.0) -> np.ndarray:
-    """Bin edges of the reduced distance rho from 0 to ``(L/2) / d_max``: a pair with
-    ``rho`` below that is at ``r < L/2``, where the minimum image is complete."""
-    n = max(1, int(math.floor(0.5 * box / d_max / dr)))
-    return np.arange(n + 1) * dr
+# ----------------------------------------------------------------------------- shells
+
+
+def shell_edges(
+    box: float, d_max: float = 1.0, width: float = 1.0, offset: float = 0.0, rho_max=None
+) -> np.ndarray:
+    """Edges of the reduced-distance shells: shell k (k = 1, 2, ...) is
+    ``[offset + width (k - 1/2), offset + width (k + 1/2))``, centred on ``offset + width k``.
+
+    The standard shells (docs/xi.md) are ``width = 1, offset = 0``: unit width, centred on
+    integers. The last edge is at most ``min(L / (2 d_max), rho_max)`` (``rho_max`` default
+    :data:`K_MAX_RHO`): a pair with ``rho`` below ``L / (2 d_max)`` is at ``r < L/2``, where
+    the minimum image is complete. Returns a 1-D array of ``n_shells + 1`` edges (possibly
+    only one edge, i.e. no shell, for a tiny box).
+    """
+    top = min(0.5 * box / d_max, K_MAX_RHO if rho_max is None else rho_max)
+    first = offset + 0.5 * width
+    n = max(0, int(math.floor((top - first) / width + 1e-12)))
+    return first + width * np.arange(n + 1)
+
+
+def shell_centres(edges) -> np.ndarray:
+    edges = np.asarray(edges, dtype=float)
+    return 0.5 * (edges[:-1] + edges[1:])
+
+
+@nb.njit(cache=True, inline="always")
+def _add_pair(a, b, x, y, df, d, dlt, box, half2, e0, width, nsh, row):
+    dy = y[b] - y[a]
+    k = math.floor(dy / box + 0.5)
+    dy -= k * box
+    dx = x[b] - x[a] - k * dlt  # Lees-Edwards: the image across y shifts by k delta
+    dx -= box * math.floor(dx / box + 0.5)
+    r2 = dx * dx + dy * dy
+    if r2 < half2:
+        q = math.floor((math.sqrt(r2) / (0.5 * (d[a] + d[b])) - e0) / width)
+        if q >= 0 and q < nsh:
+            row[q] += df[a] * df[b]
+            row[nsh + q] += 1.0
 
 
 @nb.njit(cache=True, parallel=True)
-def _pair_sums(X, Y, F, D, deltas, box, dr, nbins, out):
+def _shell_sums(X, Y, DF, D, deltas, box, e0, width, nsh, rcut, use_cells, out):
+    """Per step: ``out[t, q] += df_a df_b``, ``out[t, nsh + q] += 1`` over unordered pairs in
+    shell q. With ``use_cells`` a cell list (cells >= rcut/2 wide, >= 5 per side; the 5 x 5
+    cells around a grain's, shifted by the Lees-Edwards offset across the y boundary) visits
+    only pairs closer than rcut, each once (from the lower id); otherwise all pairs."""
     n_steps, n = X.shape
     half2 = 0.25 * box * box
+    nc = int(2.0 * box // rcut) if rcut > 0 else 0
+    cells = use_cells and nc >= 5  # 5 distinct rows and columns around every grain
+    rc2 = rcut * rcut
     for t in nb.prange(n_steps):
         x = X[t]
         y = Y[t]
-        f = F[t]
+        df = DF[t]
         d = D[t]
         dlt = deltas[t]
+        row = out[t]
+        if not cells:
+            for a in range(n):
+                for b in range(a + 1, n):
+                    _add_pair(a, b, x, y, df, d, dlt, box, half2, e0, width, nsh, row)
+            continue
+        cw = box / nc
+        cx = np.empty(n, np.int64)
+        cy = np.empty(n, np.int64)
+        start = np.zeros(nc * nc + 1, np.int64)
+        xw = np.empty(n)
+        yw = np.empty(n)
         for a in range(n):
-            for b in range(a + 1, n):
-                dy = y[b] - y[a]
-                k = math.floor(dy / box + 0.5)
-                dy -= k * box
-                dx = x[b] - x[a] - k * dlt  # Lees-Edwards: the image across y shifts by k delta
-                dx -= box * math.floor(dx / box + 0.5)
-                r2 = dx * dx + dy * dy
-                if r2 < half2:
-                    q = int(math.sqrt(r2) / (0.5 * (d[a] + d[b])) / dr)
-                    if q < nbins:
-                        out[t, q] += f[a] * f[b]
-                        out[t, nbins + q] += f[a] + f[b]
-                        out[t, 2 * nbins + q] += 1.0
+            xw[a] = x[a] - box * math.floor(x[a] / box)
+            yw[a] = y[a] - box * math.floor(y[a] / box)
+            cx[a] = min(int(xw[a] / cw), nc - 1)
+            cy[a] = min(int(yw[a] / cw), nc - 1)
+            start[cy[a] * nc + cx[a] + 1] += 1
+        for c in range(nc * nc):
+            start[c + 1] += start[c]
+        fill = start[:-1].copy()
+        order = np.empty(n, np.int64)
+        for a in range(n):
+            c = cy[a] * nc + cx[a]
+            order[fill[c]] = a
+            fill[c] += 1
+        for a in range(n):
+            xa = xw[a]
+            ya = yw[a]
+            for dcy in range(-2, 3):
+                r = cy[a] + dcy
+                kimg = 0
+                if r >= nc:
+                    r -= nc
+                    kimg = -1  # b across the top edge: y_b - y_a ~ -L
+                elif r < 0:
+                    r += nc
+                    kimg = 1
+                # b's image near a has x_b - kimg delta within rcut of x_a: 5 cells of rcut/2
+                c0 = int(math.floor((xa + kimg * dlt - rcut) / cw))
+                # the image of b seen from a: (x_b - kimg delta, y_b - kimg L); only dx can
+                # still need a wrap (the rows already chose the y image)
+                ysh = ya + kimg * box
+                xsh = xa + kimg * dlt
+                for c in range(c0, c0 + 5):
+                    cb = r * nc + (c % nc)
+                    for p in range(start[cb], start[cb + 1]):
+                        b = order[p]
+                        if b <= a:
+                            continue
+                        dy = yw[b] - ysh
+                        dx = xw[b] - xsh
+                        dx -= box * math.floor(dx / box + 0.5)
+                        r2 = dx * dx + dy * dy
+                        if r2 >= rc2:
+                            continue
+                        rho = math.sqrt(r2) / (0.5 * (d[a] + d[b]))
+                        q = int((rho - e0) / width) if rho >= e0 else -1
+                        if q >= 0 and q < nsh:
+                            row[q] += df[a] * df[b]
+                            row[nsh + q] += 1.0
 
 
-def pair_step_sums(X, Y, F, deltas, box, edges, D=None) -> np.ndarray:
-    """Per-step radial pair sums of grain forces, shape ``(n_steps, 3 * n_bins + 3)``.
+def pair_step_sums(X, Y, F, deltas, box, edges, D=None, cells: bool = True) -> np.ndarray:
+    """Per-step shell sums of grain-force fluctuations, shape ``(n_steps, 2 * n_shells + 2)``.
 
     ``X, Y, F``: positions and grain forces ``(n_steps, N)``; ``D`` diameters ``(n_steps, N)``
-    (default 1: then rho = r); pairs binned by ``rho = r / sigma_ij``; ``deltas``: offsets
-    ``(n_steps,)`` (``gamma_dot L t mod L``, 0 for unsheared runs); ``edges`` uniform from 0.
-    Columns: ``sum f_a f_b`` per bin, ``sum (f_a + f_b)`` per bin, pair count per bin, then
-    ``sum f``, ``sum f^2``, grain count of the step. All linear in the data, so any function
-    of their means (C(r), xi) gets a delta-method error.
+    (default 1: then rho = r); ``deltas``: Lees-Edwards offsets ``(n_steps,)``
+    (``gamma_dot L t mod L``, 0 for unsheared runs); ``edges`` from :func:`shell_edges`
+    (uniform). ``df = F - (that step's mean of F)``. Columns: ``A_k = sum df_a df_b`` per
+    shell, pair count ``n_k`` per shell, then ``V = sum df^2`` and the grain count N. All
+    linear in the data, so any function of their means gets a delta-method error.
+    ``cells=False`` visits all pairs (the reference the cell list is tested against).
     """
     X = np.ascontiguousarray(X, dtype=float)
-    nbins = edges.size - 1
-    dr = float(edges[1] - edges[0])
-    out = np.zeros((X.shape[0], 3 * nbins + 3))
-    D = np.ones_like(X) if D is None else np.ascontiguousarray(D, dtype=float)
-    _pair_sums(
-        X,
-        np.ascontiguousarray(Y, dtype=float),
-        np.ascontiguousarray(F, dtype=float),
-        D,
-        np.ascontiguousarray(deltas, dtype=float),
-        float(box),
-        dr,
-        nbins,
-        out,
-    )
     F = np.asarray(F, dtype=float)
-    out[:, 3 * nbins] = F.sum(axis=1)
-    out[:, 3 * nbins + 1] = (F * F).sum(axis=1)
-    out[:, 3 * nbins + 2] = F.shape[1]
+    S, n = X.shape
+    edges = np.asarray(edges, dtype=float)
+    nsh = edges.size - 1
+    out = np.zeros((S, 2 * nsh + 2))
+    DF = F - F.mean(axis=1, keepdims=True) if n else F
+    D = np.ones_like(X) if D is None else np.ascontiguousarray(D, dtype=float)
+    if nsh > 0 and S > 0 and n > 1:
+        width = float(edges[1] - edges[0])
+        rcut = float(edges[-1] * D.max())
+        _shell_sums(
+            X,
+            np.ascontiguousarray(Y, dtype=float),
+            np.ascontiguousarray(DF),
+            D,
+            np.ascontiguousarray(deltas, dtype=float),
+            float(box),
+            float(edges[0]),
+            width,
+            nsh,
+            rcut,
+            bool(cells),
+            out,
+        )
+    out[:, 2 * nsh] = (DF * DF).sum(axis=1)
+    out[:, 2 * nsh + 1] = n
     return out
 
 
-def correlation_from_sums(m, n_bins: int) -> np.ndarray:
-    """C(r) per bin from (mean) pair sums (:func:`pair_step_sums` column order); 0 in empty bins."""
+def correlation_from_sums(m, n_shells: int) -> np.ndarray:
+    """``C_k = A_k / (n_k V / N) + 1/(N - 1)`` from (mean) shell sums (:func:`pair_step_sums`
+    column order); NaN in an empty shell or for a field without fluctuations."""
     m = np.asarray(m, dtype=float)
-    A, B, K = m[:n_bins], m[n_bins : 2 * n_bins], m[2 * n_bins : 3 * n_bins]
-    sf, sf2, ng = m[3 * n_bins], m[3 * n_bins + 1], m[3 * n_bins + 2]
-    fbar = sf / ng
-    var = sf2 / ng - fbar * fbar
-    num = A - fbar * B + fbar * fbar * K
+    A, K = m[:n_shells], m[n_shells : 2 * n_shells]
+    V, N = m[2 * n_shells], m[2 * n_shells + 1]
+    var = V / N if N > 0 else math.nan
     with np.errstate(invalid="ignore", divide="ignore"):
-        c = np.where(K > 0, num / np.where(K > 0, K, 1.0) / var, 0.0)
+        ok = (K > 0) & (var > 0)
+        c = np.where(ok, A / np.where(ok, K * var, 1.0) + 1.0 / (N - 1.0), math.nan)
     return c
 
 
-def correlation_length(edges, C, r_lo: float = 0.0, r_hi: float | None = None) -> float:
-    """``xi = integral of max(C, 0) dr`` over bins whose centres lie in ``[r_lo, r_hi)``."""
-    centres = 0.5 * (edges[:-1] + edges[1:])
-    r_hi = edges[-1] if r_hi is None else r_hi
-    sel = (centres >= r_lo) & (centres < r_hi)
-    c = np.asarray(C, dtype=float)[sel]
-    if not np.all(np.isfinite(c)):
+# ----------------------------------------------------------------------------- errors, ell
+
+
+def block_delta(func, X, n_blocks: int = N_BLOCKS) -> tuple[np.ndarray, np.ndarray, int]:
+    """Value of ``func`` (maps the column means of ``X`` to a 1-D array) and its standard
+    errors from ``n_blocks`` contiguous time blocks.
+
+    ``X``: per-step sums ``(n, k)``. Influence series ``y_t = J (X_t - m)`` with ``J`` the
+    Jacobian at the means (central differences); its block means over ``n_blocks`` equal
+    blocks (the last ``n mod n_blocks`` steps left out of the error only) give
+    ``err = std(block means, ddof=1) / sqrt(n_blocks)``. Fewer steps than blocks: one step
+    per block. Returns ``(value, err, blocks_used)``.
+    """
+    X = np.asarray(X, dtype=float)
+    n = X.shape[0]
+    m = X.mean(axis=0) if n else np.full(X.shape[1], math.nan)
+    value = np.atleast_1d(np.asarray(func(m), dtype=float))
+    nb_ = min(n_blocks, n)
+    if nb_ < 2 or not np.any(np.isfinite(value)):
+        return value, np.full(value.shape, math.nan), nb_
+    scale = X.std(axis=0)
+    J = np.zeros((value.size, m.size))
+    for c in range(m.size):
+        h = 1e-6 * (abs(m[c]) + scale[c])
+        if h == 0.0 or not np.isfinite(h):
+            continue  # a constant column contributes nothing
+        mp, mm = m.copy(), m.copy()
+        mp[c] += h
+        mm[c] -= h
+        J[:, c] = (np.asarray(func(mp), float) - np.asarray(func(mm), float)) / (2.0 * h)
+    b = n // nb_
+    y = (X[: nb_ * b] - m) @ J.T
+    bm = y.reshape(nb_, b, value.size).mean(axis=1)
+    err = bm.std(axis=0, ddof=1) / math.sqrt(nb_)
+    return value, np.where(np.isfinite(value), err, math.nan), nb_
+
+
+def _wls_ell(c, centres, w) -> float:
+    """``ell = -1/b`` of the weighted fit ``ln c = a + b rho``; NaN unless it decays."""
+    if np.any(c <= 0):
         return math.nan
-    return float(np.sum(np.maximum(c, 0.0) * np.diff(edges)[sel]))
+    yv = np.log(c)
+    S, Sx, Sy = w.sum(), (w * centres).sum(), (w * yv).sum()
+    Sxx, Sxy = (w * centres * centres).sum(), (w * centres * yv).sum()
+    det = S * Sxx - Sx * Sx
+    if det <= 0:
+        return math.nan
+    slope = (S * Sxy - Sx * Sy) / det
+    return -1.0 / slope if slope < 0 else math.nan
 
 
-def xi_from_sums(m, edges, window: str = "full") -> float:
-    """xi of the named window (:data:`XI_WINDOWS`) from (mean) pair sums."""
-    return correlation_length(edges, correlation_from_sums(m, edges.size - 1), XI_WINDOWS[window])
+def _ell_bound(c_a, rho_a, rho_k, noise) -> float:
+    """Upper bound ``(rho_k - rho_a) / ln(c_a / noise)`` of ell (docs/xi.md step 4)."""
+    if not math.isfinite(c_a):
+        return math.nan
+    if c_a <= 0:
+        return 0.0
+    if c_a <= noise:
+        return math.nan
+    return (rho_k - rho_a) / math.log(c_a / noise)
+
+
+class EllResult:
+    """ell of one run (docs/xi.md): value, error, kind and the function of mean sums behind it.
+
+    Attributes: ``C, C_err`` per shell, ``centres``, ``ell, ell_err`` (units of sigma_ij),
+    ``upper`` (True: ell is an upper bound), ``n_fit`` (qualifying shells), ``kstar`` (centre
+    of the last qualifying shell, NaN if none), ``at_last_shell`` (True: k* is the last
+    shell, so ell is limited by the shell range), ``blocks`` (time blocks of the errors),
+    ``func`` (mean sums -> ell with k*, weights and noise level held fixed; for the delta
+    method of quantities built on it, e.g. the model's rhs).
+    """
+
+    def __init__(self, X, edges, n_blocks: int = N_BLOCKS):
+        edges = np.asarray(edges, dtype=float)
+        nsh = edges.size - 1
+        self.centres = shell_centres(edges)
+        X = np.asarray(X, dtype=float)
+        self.C, self.C_err, self.blocks = block_delta(
+            lambda m: correlation_from_sums(m, nsh), X, n_blocks
+        )
+        fit = np.nonzero(edges[:-1] >= FIT_LOWER_EDGE - 1e-9)[0]
+        run = []
+        for k in fit:
+            if np.isfinite(self.C[k]) and self.C[k] > SIGNIFICANCE * self.C_err[k]:
+                run.append(k)
+            else:
+                break
+        self.n_fit = len(run)
+        self.kstar = float(self.centres[run[-1]]) if run else math.nan
+        self.at_last_shell = bool(run) and run[-1] == nsh - 1
+        self.upper = self.n_fit < MIN_FIT_SHELLS
+        centres = self.centres
+        if not self.upper:
+            sel = np.asarray(run)
+            w = (self.C[sel] / self.C_err[sel]) ** 2
+
+            def func(m, sel=sel, w=w):
+                c = correlation_from_sums(m, nsh)[sel]
+                return _wls_ell(c, centres[sel], w)
+
+        else:
+            nxt = fit[self.n_fit] if self.n_fit < fit.size else None
+            if run:
+                anchor = run[-1]
+            else:  # the contact shell: the one holding rho = 1
+                inside = np.nonzero((edges[:-1] <= 1.0) & (edges[1:] > 1.0))[0]
+                anchor = int(inside[0]) if inside.size else None
+            if nxt is None or anchor is None:
+
+                def func(m):
+                    return math.nan
+
+            else:
+                noise = SIGNIFICANCE * float(self.C_err[nxt])
+
+                def func(m, a=anchor, k=nxt, noise=noise):
+                    c = correlation_from_sums(m, nsh)
+                    return _ell_bound(float(c[a]), centres[a], centres[k], noise)
+
+        self.func = func
+        v, e, _ = block_delta(lambda m: [func(m)], X, n_blocks)
+        self.ell, self.ell_err = float(v[0]), float(e[0])

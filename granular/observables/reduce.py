@@ -20,10 +20,12 @@ equilibrium run are independent and added in quadrature.
 Units: ``nu`` is the run's actual packing fraction, ``sigma`` its mean diameter, ``m`` its mean
 mass, ``n = N / L^2``; stresses in m gamma_dot^2 (sheared) or m T0 (unsheared).
 
-Headline force-network size: ``rhs_p, rhs_s, rhs_xx`` use ``L = xi_ratio_corr - 1`` (the
-paper's grain-force correlation length, chosen in advance; ``xi_headline`` says so) with the
-closed-form sums; ``rhs_*_{span,chem,corr}`` and ``rhs_*_{...}_lin`` give every estimator and
-the linear-interpolation alternative, ``rhs_*_cw`` the contact-weighted constraint form.
+Headline force-network size: ``rhs_p, rhs_s, rhs_xx`` use ``L = xi_ratio_corr - 1`` with
+``xi_ratio_corr = 1 + ell``, ell the fitted decay length of the grain-force correlation in
+shells of reduced distance (docs/xi.md, fixed in advance; ``xi_headline`` says so; an upper
+bound where ``xi_corr_upper = 1``), with the closed-form sums; ``rhs_*_{span,chem,corr}``
+and ``rhs_*_{...}_lin`` give every estimator and the linear-interpolation alternative,
+``rhs_*_cw`` the contact-weighted constraint form.
 """
 
 from __future__ import annotations
@@ -228,7 +230,7 @@ def _sampled_sums(tables, paths, run, series, warnings):
     theta_edges = fabric.angular_bins(N_THETA_BINS)
     # largest diameter: mean 1 rescaled from [1 - p, 1 + p]; 2 % margin for the rescaling
     d_max = 1.02 * (1.0 + float(run["params"].get("polydispersity", 0.2) or 0.0))
-    redges = forces.r_bins(box, d_max=d_max)
+    redges = forces.shell_edges(box, d_max=d_max)
     fedges = forces.force_bins()
     f_mean, n_contacts_total = mean_contact_force(tables["contacts"], paths["contacts"], first)
     pf_counts = np.zeros(fedges.size - 1)
@@ -418,17 +420,32 @@ def _half_sum(m):
     return 0.5 * (a[0] + a[2])
 
 
-def _corr_estimates(sampled, obs, dists, prefix):
+def _corr_estimates(sampled, obs, dists, prefix, warnings=None):
+    """ell of the grain-force correlation (docs/xi.md) as ``<prefix>`` (+ ``_err``), with
+    ``<prefix>_upper`` (1: an upper bound), ``<prefix>_n_shells`` (shells fitted) and, for
+    the figures, ``C_r`` and ``C_r_err`` per shell at the shell centres ``r_centres``."""
     P = sampled["pairs"]
     edges = sampled["r_edges"]
-    for window, suffix in (("full", ""), ("tail", "_tail")):
-        _put(
-            obs,
-            f"{prefix}{suffix}",
-            stats.delta_method(lambda m, w=window: forces.xi_from_sums(m, edges, w), P),
-        )
+    res = forces.EllResult(P, edges)
+    obs[prefix], obs[prefix + "_err"] = res.ell, res.ell_err
+    obs[prefix + "_upper"] = int(res.upper)
+    obs[prefix + "_n_shells"] = int(res.n_fit)
+    obs[prefix + "_at_last_shell"] = int(res.at_last_shell)
+    if warnings is not None:
+        if res.blocks < forces.N_BLOCKS:
+            warnings.append(f"{prefix}: errors from only {res.blocks} time blocks")
+        if res.at_last_shell:
+            warnings.append(
+                f"{prefix}: C_k > 3 sigma up to the last shell (rho = {res.kstar:g}): ell is "
+                "limited by the shell range"
+            )
+        if not math.isfinite(res.ell):
+            warnings.append(f"{prefix}: ell undefined (no decay, or no bounding shell)")
     dists["r_edges"] = edges
-    dists["C_r"] = forces.correlation_from_sums(P.mean(axis=0), edges.size - 1)
+    dists["r_centres"] = res.centres
+    dists["C_r"] = res.C
+    dists["C_r_err"] = res.C_err
+    sampled["ell_" + prefix] = res
     dists["f_edges"] = sampled["f_edges"]
     dists["P_f"] = forces.force_density(
         sampled["f_edges"], sampled["pf_counts"], sampled["pf_over"]
@@ -488,13 +505,14 @@ def _equilibrium_inputs(eqdir, nu):
     return out
 
 
-def _rhs_estimates(sampled, obs, xi_el, xi_el_err, warnings):
-    """lhs/rhs inputs are all functions of sampled-step sums; rhs for every estimator."""
+def _rhs_estimates(sampled, obs):
+    """lhs/rhs inputs are all functions of sampled-step sums; rhs for every estimator.
+    corr: ``xi/xi_el = 1 + ell`` (docs/xi.md), ell's shell choice held fixed."""
     nf, nn, nc = 8, len(network.NETWORK_STAT_NAMES), len(network.CLUSTER_STAT_NAMES)
-    edges = sampled["r_edges"]
+    ell = sampled["ell_xi_corr"].func
     X = np.hstack([sampled["fabric"], sampled["network"], sampled["cluster"], sampled["pairs"]])
 
-    def inputs(m, xi_name, el):
+    def inputs(m, xi_name):
         a = fabric.anisotropies_from_sums(m[:nf])
         net = network.network_observables(m[nf : nf + nn])
         cl = m[nf + nn : nf + nn + nc]
@@ -503,11 +521,11 @@ def _rhs_estimates(sampled, obs, xi_el, xi_el_err, warnings):
         elif xi_name == "chem":
             ratio = cl[2] / cl[0]
         else:
-            ratio = forces.xi_from_sums(m[nf + nn + nc :], edges, "full") / el
+            ratio = 1.0 + ell(m[nf + nn + nc :])
         return a, net, ratio - 1.0
 
-    def rhs(m, which, xi_name, method, el=xi_el, cw=False):
-        a, net, L = inputs(m, xi_name, el)
+    def rhs(m, which, xi_name, method, cw=False):
+        a, net, L = inputs(m, xi_name)
         if cw:  # contact-weighted constraint form: r = min(<S_c>, 1), q = <S'_c>
             z = net["z"]
             phi, psi = net["Phi_cw"], net["Psi_cw"]
@@ -535,15 +553,6 @@ def _rhs_estimates(sampled, obs, xi_el, xi_el_err, warnings):
                 v, e = stats.delta_method(
                     lambda m, w=which, x=xi_name, me=method: rhs(m, w, x, me), Xs
                 )
-                if xi_name == "corr" and math.isfinite(v) and xi_el_err > 0:
-                    # independent error of xi_el (equilibrium run), by central difference
-                    h = 1e-6 * xi_el
-                    m0 = Xs.mean(axis=0)
-                    d = (
-                        rhs(m0, which, xi_name, method, xi_el + h)
-                        - rhs(m0, which, xi_name, method, xi_el - h)
-                    ) / (2 * h)
-                    e = _quad(e, d * xi_el_err)
                 obs[key], obs[key + "_err"] = float(v), float(e)
     for which in ("p", "s", "xx"):
         obs[f"rhs_{which}"] = obs[f"rhs_{which}_{XI_HEADLINE}"]
@@ -556,8 +565,6 @@ def _rhs_estimates(sampled, obs, xi_el, xi_el_err, warnings):
             stats.delta_method(lambda m, w=which: rhs(m, w, XI_HEADLINE, "closed", cw=True), Xs),
         )
     obs["xi_headline"] = XI_HEADLINE
-    if not math.isfinite(xi_el):
-        warnings.append("no --equilibrium run: xi_ratio_corr and the headline rhs_* are NaN")
 
 
 def _lhs_estimates(inv, obs):
@@ -609,7 +616,7 @@ def _common(run, series, obs):
     obs["wall_s"] = float(run.get("wall_s", math.nan))
 
 
-def _equilibrium_obs(run, series, sampled, obs, dists):
+def _equilibrium_obs(run, series, sampled, obs, dists, warnings=None):
     """Elastic equilibrium run: omega, chi (collisions), chi_virial, xi_el_corr (SPEC 4, 8)."""
     N = float(run["n_grains"])
     dt = float(run["params"]["dt"])
@@ -643,7 +650,7 @@ def _equilibrium_obs(run, series, sampled, obs, dists):
     )
     _put(obs, "p0", stats.delta_method(lambda x: kinetic_theory.p0(n, m, x[0]), series["T"]))
     obs["chi_henderson"] = float(kinetic_theory.henderson_chi(nu))
-    _corr_estimates(sampled, obs, dists, "xi_el_corr")
+    _corr_estimates(sampled, obs, dists, "xi_el_corr", warnings)
     _cv_estimate(sampled, obs)
     _network_estimates(sampled, obs)
     _solver_obs(series, obs)
@@ -669,19 +676,15 @@ def _shear_obs(run, series, sampled, obs, dists, eq, warnings):
     obs["C_v_el_err"] = eq["C_v_err"] if eq is not None else math.nan
     _network_estimates(sampled, obs)
     _fabric_estimates(sampled, obs, dists)
-    _corr_estimates(sampled, obs, dists, "xi_corr")
-    xi_el = eq["xi_el_corr"] if eq is not None else math.nan
-    xi_el_err = eq["xi_el_corr_err"] if eq is not None else math.nan
-    obs["xi_el_corr"], obs["xi_el_corr_err"] = xi_el, xi_el_err
-    r = obs["xi_corr"] / xi_el if xi_el and math.isfinite(xi_el) else math.nan
-    obs["xi_ratio_corr"] = r
-    obs["xi_ratio_corr_err"] = (
-        abs(r) * _quad(obs["xi_corr_err"] / obs["xi_corr"], xi_el_err / xi_el)
-        if math.isfinite(r) and obs["xi_corr"] != 0
-        else math.nan
-    )
+    _corr_estimates(sampled, obs, dists, "xi_corr", warnings)
+    # the elastic run's ell, for reference only: xi/xi_el = 1 + ell (docs/xi.md)
+    obs["xi_el_corr"] = eq["xi_el_corr"] if eq is not None else math.nan
+    obs["xi_el_corr_err"] = eq["xi_el_corr_err"] if eq is not None else math.nan
+    obs["xi_ratio_corr"] = 1.0 + obs["xi_corr"]
+    obs["xi_ratio_corr_err"] = obs["xi_corr_err"]
+    obs["xi_ratio_corr_upper"] = obs["xi_corr_upper"]
     _lhs_estimates(inv, obs)
-    _rhs_estimates(sampled, obs, xi_el, xi_el_err if math.isfinite(xi_el_err) else 0.0, warnings)
+    _rhs_estimates(sampled, obs)
     _solver_obs(series, obs)
 
 
@@ -716,10 +719,10 @@ def reduce_cell(directory, equilibrium=None) -> tuple[dict, dict]:
         and eq["n_grains"] is not None
         and int(eq["n_grains"]) != int(run["n_grains"])
     ):
-        # C(r) is integrated up to L/2: different N, different windows and noise floors
+        # chi and C_v_el depend on N a little; xi_ratio_corr does not use this run
         warnings.append(
             f"equilibrium run has N = {eq['n_grains']}, the cell N = {run['n_grains']}: "
-            "xi_ratio_corr compares correlation lengths over different windows"
+            "chi and C_v_el come from a run of another size"
         )
     sampled = _sampled_sums(tables, paths, run, series, warnings)
     obs: dict = {}
@@ -728,7 +731,7 @@ def reduce_cell(directory, equilibrium=None) -> tuple[dict, dict]:
     if mode == "shear":
         _shear_obs(run, series, sampled, obs, dists, eq, warnings)
     else:
-        _equilibrium_obs(run, series, sampled, obs, dists)
+        _equilibrium_obs(run, series, sampled, obs, dists, warnings)
     obs["sampled_steps_averaged"] = int(sampled["steps"].size)
     obs["warnings"] = "; ".join(list(run.get("warnings", [])) + warnings)
     keys, exact = (

@@ -1,0 +1,142 @@
+"""The grain-force correlation length ell is neither noise nor a binning artefact (issue 11,
+docs/xi.md): permuted null, split halves, shell shifts and widths, the dilute elastic gas, and
+a synthetic Gaussian field of known correlation length."""
+
+import subprocess
+import sys
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from granular.observables import force_correlation as fc
+
+D_MAX = 1.02 * 1.2  # the reduction's bound on the diameter (polydispersity 0.2)
+
+
+def simulate(out, *args):
+    cmd = [sys.executable, "-m", "granular", "simulate", "--out", str(out), "--n-grains", "1000"]
+    subprocess.run(cmd + [str(a) for a in args], check=True, capture_output=True)
+    return out
+
+
+def load_run(directory, dt, shear_rate):
+    """Per sampled step X, Y, D, grain forces F = sum |F_ij| and the Lees-Edwards offsets,
+    read straight from the tables (independently of granular.observables.reduce)."""
+    import json
+
+    run = json.loads((directory / "run.json").read_text())
+    box, n, first = run["box"], run["n_grains"], run["transient_steps"]
+    g = pq.read_table(directory / "grains.parquet", columns=["step", "i", "x", "y", "d"])
+    c = pq.read_table(directory / "contacts.parquet", columns=["step", "i", "j", "force"])
+    g = g.to_pandas()
+    c = c.to_pandas()
+    g = g[g.step >= first].sort_values(["step", "i"])
+    steps = np.unique(g.step.to_numpy())
+    S = steps.size
+    X, Y, D = (g[k].to_numpy().reshape(S, n) for k in ("x", "y", "d"))
+    c = c[c.step >= first]
+    loc = np.searchsorted(steps, c.step.to_numpy())
+    w = np.abs(c.force.to_numpy())
+    F = np.zeros(S * n)
+    np.add.at(F, loc * n + c.i.to_numpy(), w)
+    np.add.at(F, loc * n + c.j.to_numpy(), w)
+    deltas = np.mod(shear_rate * box * steps * dt, box)
+    return X, Y, D, F.reshape(S, n), deltas, box
+
+
+@pytest.fixture(scope="module")
+def dense(tmp_path_factory):
+    """e = 0, nu = 0.79, N = 1000: near jamming, where correlations are longest."""
+    out = tmp_path_factory.mktemp("xi") / "dense"
+    simulate(out, "--e", 0, "--nu", 0.79, "--dt", 0.004, "--strain", 6, "--transient", 2)
+    return load_run(out, 0.004, 1.0)
+
+
+@pytest.fixture(scope="module")
+def dense_sums(dense):
+    X, Y, D, F, deltas, box = dense
+    edges = fc.shell_edges(box, D_MAX)
+    return fc.pair_step_sums(X, Y, F, deltas, box, edges, D), edges
+
+
+def test_dense_run_has_a_resolved_length(dense_sums):
+    # the other tests are meaningful only if the dense run gives a fitted ell
+    sums, edges = dense_sums
+    r = fc.EllResult(sums, edges)
+    assert not r.upper and r.n_fit >= 3
+    assert r.ell > 3 * r.ell_err > 0
+    assert r.blocks == fc.N_BLOCKS
+
+
+def test_permuted_null_gives_no_correlation(dense):
+    """Grain forces shuffled among the grains of each step: C_k ~ 0 in every shell."""
+    X, Y, D, F, deltas, box = dense
+    rng = np.random.default_rng(11)
+    Fp = np.array([rng.permutation(f) for f in F])
+    edges = fc.shell_edges(box, D_MAX)
+    r = fc.EllResult(fc.pair_step_sums(X, Y, Fp, deltas, box, edges, D), edges)
+    z = r.C / r.C_err
+    assert np.all(np.abs(z) < 4.0), z
+    # chi-square of K shells (their C_k are correlated a little through the common variance)
+    assert np.sum(z**2) < z.size + 4 * np.sqrt(2 * z.size)
+    assert r.n_fit == 0 and r.upper
+
+
+def test_split_halves_agree(dense, dense_sums):
+    sums, edges = dense_sums
+    h = sums.shape[0] // 2
+    a, b = fc.EllResult(sums[:h], edges), fc.EllResult(sums[h:], edges)
+    assert np.isfinite(a.ell) and np.isfinite(b.ell)
+    assert abs(a.ell - b.ell) < 2 * np.hypot(a.ell_err, b.ell_err)
+
+
+@pytest.mark.parametrize("width, offset", [(1.0, 0.25), (1.0, -0.25), (0.5, 0.0)])
+def test_shifted_or_narrower_shells_move_ell_within_errors(dense, dense_sums, width, offset):
+    X, Y, D, F, deltas, box = dense
+    sums, edges = dense_sums
+    ref = fc.EllResult(sums, edges)
+    e2 = fc.shell_edges(box, D_MAX, width=width, offset=offset)
+    r = fc.EllResult(fc.pair_step_sums(X, Y, F, deltas, box, e2, D), e2)
+    assert not r.upper
+    # same data, so the two are strongly correlated: a 2 sigma band of one is generous
+    assert abs(r.ell - ref.ell) < 2 * max(ref.ell_err, r.ell_err)
+
+
+def test_dilute_elastic_gas_has_no_length(tmp_path):
+    """Only colliding pairs share a force: nothing beyond the contact shell, ell ~ 0."""
+    out = simulate(
+        tmp_path / "gas",
+        *("--e", 1, "--shear-rate", 0, "--nu", 0.1, "--dt", 0.002, "--time", 20),
+        *("--transient", 1, "--sample-every", 0.2),
+    )
+    X, Y, D, F, deltas, box = load_run(out, 0.002, 0.0)
+    edges = fc.shell_edges(box, D_MAX)
+    r = fc.EllResult(fc.pair_step_sums(X, Y, F, deltas, box, edges, D), edges)
+    assert r.C[0] > 3 * r.C_err[0]  # the contact shell is correlated (shared contact force)
+    assert r.upper and r.n_fit == 0
+    assert 0.0 <= r.ell < 0.5  # an upper bound below half a contact distance
+
+
+def gaussian_field(rng, n, box, ell0, steps):
+    """Gaussian field with covariance exp(-r/ell0) (periodic minimum-image r) on n uniform
+    random points, plus a random constant per step that each step's own mean must remove."""
+    x, y = rng.uniform(0, box, n), rng.uniform(0, box, n)
+    dx = x[:, None] - x[None, :]
+    dy = y[:, None] - y[None, :]
+    dx -= box * np.round(dx / box)
+    dy -= box * np.round(dy / box)
+    w, v = np.linalg.eigh(np.exp(-np.hypot(dx, dy) / ell0))
+    root = v * np.sqrt(np.clip(w, 0.0, None))
+    F = (root @ rng.standard_normal((n, steps))).T + 10.0 * rng.standard_normal((steps, 1))
+    return np.tile(x, (steps, 1)), np.tile(y, (steps, 1)), F
+
+
+def test_synthetic_field_of_known_length_is_recovered():
+    rng = np.random.default_rng(7)
+    n, ell0, box = 1500, 1.0, np.sqrt(1500 / 0.5)
+    edges = fc.shell_edges(box, 1.0)
+    X, Y, F = gaussian_field(rng, n, box, ell0, 60)
+    r = fc.EllResult(fc.pair_step_sums(X, Y, F, np.zeros(60), box, edges), edges)
+    assert not r.upper and r.n_fit >= 3
+    assert abs(r.ell - ell0) < 3 * r.ell_err and abs(r.ell - ell0) < 0.15 * ell0
