@@ -162,10 +162,14 @@ UNITS: dict[str, str] = {
     "sbc_over_pbc_fabric": _ONE,
     "Pf_mode": _ONE,  # f = F / <F>
     # correlation lengths and the model (SPEC 6)
-    "xi_corr": "d",
-    "xi_corr_tail": "d",
-    "xi_el_corr": "d",
-    "xi_el_corr_tail": "d",
+    # ell of the grain-force correlation in units of the contact distance sigma_ij, with its
+    # flags: an upper bound (1/0), shells fitted, k* at the last shell (docs/xi.md)
+    **{
+        f"{x}{sfx}": ("sigma_ij" if sfx == "" else _ONE)
+        for x in ("xi_corr", "xi_el_corr")
+        for sfx in ("", "_upper", "_n_shells", "_at_last_shell")
+    },
+    "xi_ratio_corr_upper": _ONE,
     **{f"xi_ratio_{x}": _ONE for x in ESTIMATORS},
     **{f"{side}_{p}": _ONE for side in ("lhs", "rhs") for p in RHS_PARTS},
     **{
