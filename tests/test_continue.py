@@ -105,3 +105,17 @@ def test_continue_of_a_missing_run(tmp_path):
     r = subprocess.run(GR + ["--continue", str(tmp_path / "none"), "--strain", "1", "--out",
                              str(tmp_path / "x")], capture_output=True, text=True)  # fmt: skip
     assert r.returncode == 2 and "no run.json" in r.stderr
+
+
+def test_continue_is_an_option_of_its_own():
+    """``--continue`` is a declared alias of ``--continue-from``, not argparse's prefix
+    abbreviation (which would break as soon as a second option began with --continue)."""
+    import argparse
+
+    from granular.commands.simulate import add_arguments
+
+    h = subprocess.run(GR + ["--help"], capture_output=True, text=True)
+    assert h.returncode == 0 and "--continue-from DIR, --continue DIR" in h.stdout
+    p = argparse.ArgumentParser(allow_abbrev=False)
+    add_arguments(p)
+    assert p.parse_args(["--out", "x", "--continue", "D"]).continue_from == "D"

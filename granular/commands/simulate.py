@@ -52,7 +52,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         if m["metavar"]:
             kw["metavar"] = m["metavar"]
         # every default is None on the command line: a flag not given keeps the field's default
-        p.add_argument(flag(f.name), default=None, **kw)
+        p.add_argument(flag(f.name), *m.get("aliases", ()), default=None, **kw)
     p.add_argument(
         "--resume",
         action="store_true",

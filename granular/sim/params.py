@@ -30,7 +30,8 @@ SEED_MAX = 2**63  # numpy's SeedSequence takes any int, but run.json/Parquet sto
 
 
 def _param(default, help, unit="1", type=float, lo=None, hi=None, lo_open=False,
-           hi_open=False, key=True, metavar=None, cli_default=None, valid=None):  # fmt: skip
+           hi_open=False, key=True, metavar=None, cli_default=None, valid=None,
+           aliases=()):  # fmt: skip
     """A :class:`RunParams` field with its command-line description.
 
     ``lo, hi, lo_open, hi_open``: valid range (checked by :meth:`RunParams.validate`, shown
@@ -38,11 +39,12 @@ def _param(default, help, unit="1", type=float, lo=None, hi=None, lo_open=False,
     ``key=False``: not part of the run's identity (thread count, checkpoint interval,
     budget limits: they do not change the tables). ``cli_default``: what ``--help`` shows
     when the command line's default differs from the field's (e.g. threads). ``valid``: the
-    valid range as ``--help`` states it, where it depends on other fields.
+    valid range as ``--help`` states it, where it depends on other fields. ``aliases``: more
+    command-line flags for the field beside the one derived from its name.
     """
     meta = dict(help=help, unit=unit, type=type, lo=lo, hi=hi, lo_open=lo_open,
                 hi_open=hi_open, key=key, metavar=metavar, cli_default=cli_default,
-                valid=valid)  # fmt: skip
+                valid=valid, aliases=tuple(aliases))  # fmt: skip
     return field(default=default, metadata=meta)
 
 
@@ -114,7 +116,7 @@ class RunParams:
     continue_from: str | None = _param(
         None, "continue the finished run DIR from its final state (granular.sim.continuation):"
         " --strain (unsheared: --time) is then the amount to add, the physics is DIR's",
-        type=str, metavar="DIR",
+        type=str, metavar="DIR", aliases=("--continue",),
     )  # fmt: skip
     threads: int = _param(1, "numba threads", type=int, lo=1, key=False,
                           cli_default="NUMBA_NUM_THREADS or 1")  # fmt: skip
