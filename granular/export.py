@@ -38,6 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from granular.errors import UserError
+from granular.lees_edwards import offset_array
 
 FORMATS = ("extxyz", "gsd")
 
@@ -92,7 +93,7 @@ def frames(run_dir, forces: bool = False):
     for step, fr in g.groupby("step", sort=True):
         fr = fr.sort_values("i")
         t = int(step) * dt
-        delta = float(np.fmod(gd * L * t, L))  # as the engine computes it
+        delta = float(offset_array(t, gd, L))  # as the engine computes it
         xy = tilt(delta, L)
         x, y = wrap_into_cell(fr["x"].to_numpy(), fr["y"].to_numpy(), L, xy)
         out = {

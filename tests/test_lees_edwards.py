@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from numba import njit
 
+from granular.errors import UserError
 from granular.lees_edwards import (
     offset,
     offset_array,
@@ -16,6 +20,7 @@ from granular.lees_edwards import (
     wrap_array,
 )
 from granular.sim.neighbours import build_pairs, carry_over
+from granular.sim.params import load_scene
 
 coords = st.floats(0.0, 1.0, allow_nan=False, exclude_max=True)
 
@@ -145,3 +150,17 @@ def test_offset_and_streaming_velocity_definitions():
     # u(y): zero at mid-height, its jump across the box equals the image velocity shift
     assert streaming_velocity_array(0.5 * L, gd, L) == 0.0
     assert streaming_velocity_array(L, gd, L) - streaming_velocity_array(0.0, gd, L) == gd * L
+
+
+def test_scene_overlap_check_sees_across_the_periodic_boundary(tmp_path):
+    """load_scene finds two disks that overlap only through the box edge (minimum image)."""
+    L = 10.0
+    for x, y in (([0.3, L - 0.3], [5.0, 5.0]), ([5.0, 5.0], [0.3, L - 0.3])):
+        grains = {"x": x, "y": y, "vx": [0.0, 0.0], "vy": [0.0, 0.0], "d": [1.0, 1.0]}
+        path = tmp_path / "scene.json"
+        path.write_text(json.dumps({"box": L, "shear_rate": 0.0, "grains": grains}))
+        with pytest.raises(UserError, match="overlap by 0.4"):
+            load_scene(str(path))
+    grains["y"] = [0.6, L - 0.6]  # 1.2 apart through the edge: no overlap
+    path.write_text(json.dumps({"box": L, "shear_rate": 0.0, "grains": grains}))
+    assert load_scene(str(path))["box"] == L

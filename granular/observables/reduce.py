@@ -47,6 +47,7 @@ from granular.contracts import (
     XI_HEADLINE,
 )
 from granular.errors import UserError
+from granular.lees_edwards import offset_array, streaming_velocity_array
 from granular.observables import fabric, kinetic_theory, network, stats, stress
 from granular.observables import force_correlation as forces
 from granular.observables import network_model as force_network
@@ -281,10 +282,10 @@ def _sampled_sums(tables, paths, run, series, warnings):
             loc * N + cj, weights=w, minlength=S * N
         )
         t = _times(steps, series, dt)
-        deltas = np.mod(shear * box * t, box) if shear != 0.0 else np.zeros(S)
+        deltas = offset_array(t, shear, box) if shear != 0.0 else np.zeros(S)
         acc["pairs"].append(forces.pair_step_sums(X, Y, gf.reshape(S, N), deltas, box, redges, D))
         # pre-collisional velocity correlation over colliding contacts (SPEC 4, Eq. precoll)
-        DVX = VX - shear * (Y - 0.5 * box)
+        DVX = VX - streaming_velocity_array(Y, shear, box)
         coll = c["un_pre"] < 0
         li, lj = loc[coll], loc[coll]
         ui = DVX[li, ci[coll]] * nx[coll] + VY[li, ci[coll]] * ny[coll]

@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from granular.lees_edwards import streaming_velocity_array
+
 
 def contact_stress(nx, ny, dist, force, volume) -> np.ndarray:
     """``Sigma_ab = (1/V) sum_contacts n_a n_b sigma_ij F_ij`` (each contact once).
@@ -43,9 +45,8 @@ def contact_stress_per_step(step_index, n_steps, nx, ny, dist, force, volume) ->
 
 def fluctuation_velocity(y, vx, vy, shear_rate, box) -> tuple[np.ndarray, np.ndarray]:
     """``dv = v - u(y)`` with ``u = gamma_dot (y - L/2) x_hat`` (lab frame, SPEC 4)."""
-    return np.asarray(vx, dtype=float) - shear_rate * (np.asarray(y, dtype=float) - 0.5 * box), (
-        np.asarray(vy, dtype=float)
-    )
+    u = streaming_velocity_array(y, shear_rate, box)
+    return np.asarray(vx, dtype=float) - u, np.asarray(vy, dtype=float)
 
 
 def kinetic_stress(y, vx, vy, m, shear_rate, box) -> np.ndarray:

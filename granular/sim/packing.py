@@ -15,7 +15,7 @@ from numba import njit
 
 from granular.contracts import NU_MAX
 from granular.errors import UserError
-from granular.lees_edwards import pair_separation
+from granular.lees_edwards import pair_separation, streaming_velocity_array
 from granular.sim.neighbours import build_pairs
 
 INFLATE = 1e-3  # relative diameter inflation during the minimisation
@@ -153,6 +153,6 @@ def initial_velocities(y, m, L, shear_rate, T, rng):
     cy -= np.sum(m * cy) / m.sum()
     t_now = np.sum(m * (cx**2 + cy**2)) / (n * mbar)
     s = np.sqrt(T / t_now)
-    vx = shear_rate * (y - 0.5 * L) + s * cx
+    vx = streaming_velocity_array(y, shear_rate, L) + s * cx
     vy = s * cy
     return vx, vy

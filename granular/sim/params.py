@@ -278,6 +278,8 @@ def load_scene(path: str, skin: float = 0.2) -> dict:
     """
     import numpy as np
 
+    from granular.lees_edwards import separation  # numba: not at import (fast --help)
+
     p = Path(path)
     if not p.exists():
         raise UserError(f"scene file {path!r} does not exist")
@@ -349,10 +351,7 @@ def load_scene(path: str, skin: float = 0.2) -> dict:
     block = max(1, 2**22 // n)
     for a0 in range(0, n, block):
         a1 = min(n, a0 + block)
-        dx = x[None, :] - x[a0:a1, None]
-        dy = y[None, :] - y[a0:a1, None]
-        dx -= L * np.round(dx / L)
-        dy -= L * np.round(dy / L)
+        dx, dy, _ = separation(x[a0:a1, None], y[a0:a1, None], x[None, :], y[None, :], L, 0.0)
         gap = np.hypot(dx, dy) - 0.5 * (d[None, :] + d[a0:a1, None])
         rows, cols = np.nonzero((gap < 0) & (np.arange(n)[None, :] > np.arange(a0, a1)[:, None]))
         if rows.size:

@@ -51,6 +51,7 @@ from granular.contracts import (
     STRESS_KINDS,
 )
 from granular.errors import UserError
+from granular.lees_edwards import streaming_velocity_array
 from granular.sim.engine import Engine
 from granular.sim.packing import box_side, diameters, initial_velocities, random_packing
 from granular.sim.params import MAX_STEP_DISPLACEMENT, RunParams, load_scene
@@ -366,7 +367,7 @@ def _step_reach(eng_or_state, L: float, gd: float, dmax: float, dt: float) -> tu
     It must stay below the Verlet skin, else contacts are missed."""
     x = eng_or_state
     vx, vy, y = (x.vx, x.vy, x.y) if hasattr(x, "vx") else (x["vx"], x["vy"], x["y"])
-    c2 = (vx - gd * (y - 0.5 * L)) ** 2 + vy**2
+    c2 = (vx - streaming_velocity_array(y, gd, L)) ** 2 + vy**2
     cmax = float(np.sqrt(np.max(c2)))
     return cmax, dt * (2.0 * cmax + gd * dmax)
 
