@@ -51,6 +51,11 @@ FIGURES = (
     "speed_vs_error",
 )
 
+# issue 11 (docs/xi.md; rules in workflow/rules/size.smk): P_C(x) of a dense and a moderate
+# cell against the uniform angle (default study), and each xi estimator and lhs_p against N
+# (only with the config's size_series.enabled)
+XI_FIGURES = ("deflection", "xi_vs_n")
+
 # ---------------------------------------------------------------- observables.json --------
 
 # SPEC 8, in order. A key not in *_EXACT is an average and has a standard error `<key>_err`.

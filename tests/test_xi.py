@@ -140,3 +140,22 @@ def test_synthetic_field_of_known_length_is_recovered():
     r = fc.EllResult(fc.pair_step_sums(X, Y, F, np.zeros(60), box, edges), edges)
     assert not r.upper and r.n_fit >= 3
     assert abs(r.ell - ell0) < 3 * r.ell_err and abs(r.ell - ell0) < 0.15 * ell0
+
+
+def test_deflection_histogram_and_pc_normalisation():
+    from granular.observables import network
+
+    # chain 0-1-2 along x (x = 0 at grain 1, twice: ordered pairs) and a bend of 90 deg at
+    # grain 4 (3-4 along x, 4-5 along y): counts 2 in the first bin, 2 at pi/2
+    i, j = np.array([0, 1, 3, 4]), np.array([1, 2, 4, 5])
+    nx, ny = np.array([1.0, 1.0, 1.0, 0.0]), np.array([0.0, 0.0, 0.0, 1.0])
+    edges, counts = network.deflection_histogram([0, 4], i, j, nx, ny, np.ones(4, bool), 6)
+    assert counts.sum() == 4 and counts[0] == 2
+    assert counts[np.searchsorted(edges, np.pi / 2, side="right") - 1] == 2
+    # uniform x on [0, 2 pi/3] (the folded uniform angle): P_C = 3/pi there, Phi = 0.827
+    fake = np.where(0.5 * (edges[:-1] + edges[1:]) < 2 * np.pi / 3, 1.0, 0.0)
+    pc = network.pc_density(edges, fake)
+    assert pc[0] == pytest.approx(3 / np.pi)
+    centres = 0.5 * (edges[:-1] + edges[1:])
+    phi = np.sum(pc * np.cos(centres) * np.diff(edges))
+    assert phi == pytest.approx(3 * np.sqrt(3) / (2 * np.pi), rel=2e-3)  # midpoint rule

@@ -13,9 +13,11 @@ from __future__ import annotations
 from granular.contracts import ESTIMATORS, XI_HEADLINE
 from granular.errors import UserError
 from granular.study.collect import (
+    collapse_stats,
     collapse_table,
     equilibrium_table,
     observables_table,
+    size_table,
     write_csv,
 )
 from granular.study.speed_vs_error import speed_vs_error_table
@@ -46,6 +48,16 @@ def add_arguments(parser) -> None:
     parser.add_argument("--out-observables", metavar="CSV", help="one row per sheared cell")
     parser.add_argument("--out-collapse", metavar="CSV", help="lhs/rhs of the network model")
     parser.add_argument("--out-equilibrium", metavar="CSV", help="one row per elastic run")
+    parser.add_argument(
+        "--out-collapse-stats",
+        metavar="CSV",
+        help="collapse statistics of each xi estimator (cells shown, within x2, decades)",
+    )
+    parser.add_argument(
+        "--out-size",
+        metavar="CSV",
+        help="N-dependence of each xi estimator and lhs_p (--cells: an N series)",
+    )
     parser.add_argument(
         "--sweep",
         nargs="+",
@@ -99,9 +111,17 @@ def main(args) -> int:
         raise UserError(f"no observables.json found under {' '.join(args.cells)}")
     write_csv(obs, args.out_observables)
     print(f"{args.out_observables}: {len(obs)} cells")
+    if args.out_collapse or args.out_collapse_stats:
+        col = collapse_table(obs, args.xi_estimator)
     if args.out_collapse:
-        write_csv(collapse_table(obs, args.xi_estimator), args.out_collapse)
+        write_csv(col, args.out_collapse)
         print(f"{args.out_collapse}: {len(obs)} cells, headline estimator {args.xi_estimator}")
+    if args.out_collapse_stats:  # issue 11: per estimator, docs/xi.md
+        write_csv(collapse_stats(col, args.xi_estimator), args.out_collapse_stats)
+        print(f"{args.out_collapse_stats}: collapse statistics of each estimator")
+    if args.out_size:  # issue 11: the N-dependence of each estimator
+        write_csv(size_table(obs), args.out_size)
+        print(f"{args.out_size}: {len(obs)} cells of the N series")
     if args.out_equilibrium:
         eq = equilibrium_table(args.equilibrium) if args.equilibrium else None
         if eq is None or eq.empty:

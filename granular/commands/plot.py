@@ -7,17 +7,22 @@ collapse_estimators, speed_vs_error. --out names the PNG; the PDF gets the same 
 
 from __future__ import annotations
 
-from granular.contracts import ESTIMATORS, FIGURES, XI_HEADLINE
+from granular.contracts import ESTIMATORS, FIGURES, XI_FIGURES, XI_HEADLINE
 from granular.study.figures import make_figure
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("name", choices=FIGURES, metavar="NAME", help=", ".join(FIGURES))
+    names = FIGURES + XI_FIGURES
+    parser.add_argument("name", choices=names, metavar="NAME", help=", ".join(names))
     parser.add_argument("--observables", metavar="CSV", help="results/tables/observables.csv")
     parser.add_argument("--collapse", metavar="CSV", help="results/tables/collapse.csv")
     parser.add_argument("--equilibrium", metavar="CSV", help="results/tables/equilibrium.csv")
     parser.add_argument("--speed-vs-error", metavar="CSV", help="results/tables/speed_vs_error.csv")
     parser.add_argument("--cell", metavar="DIR", help="a reduced cell directory (polar figure)")
+    parser.add_argument(
+        "--cells", nargs="+", metavar="DIR", help="reduced cell directories (deflection figure)"
+    )
+    parser.add_argument("--size", metavar="CSV", help="results/tables/xi_vs_n.csv (xi_vs_n)")
     parser.add_argument(
         "--e-values",
         nargs="+",
@@ -47,6 +52,8 @@ def main(args) -> int:
         e_values=args.e_values,
         xi_estimator=args.xi_estimator,
         xi_threshold=args.xi_threshold,
+        cells=args.cells,
+        size=args.size,
     )
     print(" ".join(map(str, paths)))
     return 0

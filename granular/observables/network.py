@@ -197,6 +197,63 @@ def network_step_stats(ptr, i, j, nx, ny, persistent, n_grains) -> np.ndarray:
     return out
 
 
+@nb.njit(cache=True)
+def _deflection_hist(ptr, i, j, nx, ny, persistent, n_grains, n_bins, counts):
+    buf = np.empty(0)
+    width = math.pi / n_bins
+    for t in range(ptr.size - 1):
+        a, b = ptr[t], ptr[t + 1]
+        use = persistent[a:b]
+        deg = np.zeros(n_grains, np.int64)
+        for k in range(a, b):
+            if persistent[k]:
+                deg[i[k]] += 1
+                deg[j[k]] += 1
+        npairs = 0
+        for g in range(n_grains):
+            npairs += deg[g] * (deg[g] - 1)
+        if buf.size < npairs:
+            buf = np.empty(2 * npairs)
+        w, _ = _deflection_one_step(i[a:b], j[a:b], nx[a:b], ny[a:b], use, n_grains, buf)
+        for p in range(w):
+            x = math.acos(min(1.0, max(-1.0, buf[p])))
+            counts[min(int(x / width), n_bins - 1)] += 1.0
+
+
+def deflection_histogram(ptr, i, j, nx, ny, persistent, n_grains, n_bins: int = 36):
+    """Counts of the deflection angle ``x = arccos(cos x)`` in ``[0, pi]`` over the ordered
+    pairs of long-lived contacts at a grain, all steps of the CSR input together (the angles
+    beyond 2 pi/3 that Phi and Psi drop are counted too). Returns ``(edges, counts)``, shapes
+    ``(n_bins + 1,)`` and ``(n_bins,)``. See :func:`pc_density` for P_C(x)."""
+    counts = np.zeros(int(n_bins))
+    _deflection_hist(
+        np.asarray(ptr, np.int64),
+        np.asarray(i, np.int64),
+        np.asarray(j, np.int64),
+        np.asarray(nx, float),
+        np.asarray(ny, float),
+        np.asarray(persistent, np.bool_),
+        int(n_grains),
+        int(n_bins),
+        counts,
+    )
+    return np.linspace(0.0, math.pi, int(n_bins) + 1), counts
+
+
+def pc_density(edges, counts) -> np.ndarray:
+    """P_C(x) on ``x in [0, pi]`` from :func:`deflection_histogram` counts, normalised as in
+    SPEC 4 (integral 2 over the kept angles, x <= 2 pi/3: a contact has two ends, so that
+    Phi = integral of P_C cos x = 2 <cos x>). The uniform-angle reference is ``3 / pi`` on
+    [0, 2 pi/3] (x uniform on [-2 pi/3, 2 pi/3], folded), which gives Phi = 3 sqrt(3)/(2 pi)."""
+    edges = np.asarray(edges, dtype=float)
+    counts = np.asarray(counts, dtype=float)
+    centres = 0.5 * (edges[:-1] + edges[1:])
+    kept = counts[centres <= TWO_PI_3].sum()
+    if kept <= 0:
+        return np.full(counts.size, math.nan)
+    return 2.0 * counts / (kept * np.diff(edges))
+
+
 def network_observables(m) -> dict[str, float]:
     """z, Phi, Psi, <cos x>, Phi_cw, Psi_cw, constraint_cw, dropped fraction from (mean) sums."""
     dsum, ndeg1, nlong, npairs, kept, sc, scc = (float(v) for v in m)

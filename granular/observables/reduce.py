@@ -70,6 +70,7 @@ SERIES_COLUMNS = [
 CONTACT_COLUMNS = ["step", "i", "j", "nx", "ny", "dist", "force", "un_pre", "f_bc", "persistent"]
 GRAIN_COLUMNS = ["step", "i", "x", "y", "vx", "vy", "d", "m"]
 N_THETA_BINS = 36
+N_X_BINS = 36  # deflection-angle bins on [0, pi]: 2 pi/3 is an edge
 BATCH_ROWS = 1 << 18  # rows per streamed record batch (bounds memory)
 NU_MATCH_TOL = 2e-3  # |nu_cell - nu_equilibrium| allowed for --equilibrium
 
@@ -236,6 +237,7 @@ def _sampled_sums(tables, paths, run, series, warnings):
     f_mean, n_contacts_total = mean_contact_force(tables["contacts"], paths["contacts"], first)
     pf_counts = np.zeros(fedges.size - 1)
     pf_over = 0
+    pc_counts = np.zeros(N_X_BINS)  # deflection angles x in [0, pi] (P_C figure)
     acc: dict[str, list] = {
         k: [] for k in ("steps", "fabric", "hist", "network", "cluster", "pairs", "cv", "stress")
     }
@@ -274,6 +276,8 @@ def _sampled_sums(tables, paths, run, series, warnings):
         hc, hf = fabric.angular_step_histograms(loc, S, nx, ny, fbc, theta_edges)
         acc["hist"].append(np.hstack([hc, hf]))
         acc["network"].append(network.network_step_stats(ptr, ci, cj, nx, ny, c["persistent"], N))
+        _, h = network.deflection_histogram(ptr, ci, cj, nx, ny, c["persistent"], N, N_X_BINS)
+        pc_counts += h
         acc["cluster"].append(network.cluster_step_stats(ptr, ci, cj, N, steps))
         acc["stress"].append(stress.contact_stress_per_step(loc, S, nx, ny, c["dist"], F, vol))
         # grain forces and their radial correlations (Lees-Edwards offset of each step)
@@ -308,6 +312,8 @@ def _sampled_sums(tables, paths, run, series, warnings):
         f_edges=fedges,
         pf_counts=pf_counts,
         pf_over=pf_over,
+        x_edges=np.linspace(0.0, math.pi, N_X_BINS + 1),
+        pc_counts=pc_counts,
         f_mean=f_mean,
         n_contacts_total=n_contacts_total,
     )
@@ -452,6 +458,9 @@ def _corr_estimates(sampled, obs, dists, prefix, warnings=None):
         sampled["f_edges"], sampled["pf_counts"], sampled["pf_over"]
     )
     dists["P_f_overflow_fraction"] = sampled["pf_over"] / max(sampled["n_contacts_total"], 1)
+    # P_C(x) of the long-lived network, normalised to 2 over x <= 2 pi/3 (SPEC 4)
+    dists["x_edges"] = sampled["x_edges"]
+    dists["P_C_x"] = network.pc_density(sampled["x_edges"], sampled["pc_counts"])
     pf = dists["P_f"]
     centres = 0.5 * (sampled["f_edges"][:-1] + sampled["f_edges"][1:])
     obs["Pf_mode"] = float(centres[int(np.nanargmax(pf))]) if np.any(np.isfinite(pf)) else math.nan

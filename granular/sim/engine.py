@@ -264,11 +264,10 @@ def run_steps(
                                  shear_rate, dt, e, eps_c, skin_c, vscale, warm_start)  # fmt: skip
         vref, maxovl = _reference_speed(C, nc, temp, shear_rate, dmean)
         nc, iters, resid, ok, updates, rounds, capped = solve_step(
-            C, nc, nn, x, y, vx, vy, rad, inv_m, pi, pj, pairP, L, delta, shear_rate, dt, tol,
-            max_iter, vref, by_cluster, omega,
+            C, nc, nn, vx, vy, inv_m, pairP, shear_rate, L, dt, tol, max_iter, vref, by_cluster,
+            omega,
         )  # fmt: skip
-        comp = complementarity(C, nc, nn, x, y, vx, vy, rad, pi, pj, L, delta, shear_rate, dt,
-                               vref)  # fmt: skip
+        comp = complementarity(C, nc, nn, vx, vy, shear_rate, L, dt, vref)
         s, bc, diss, ncont, npers, ncoll = _contact_sums(C, nc, vx, vy, dt, e, pairP)
         if sample_first and it == 0:
             sample = _sample_contacts(C, nc, ncont, vx, vy, dt, e)

@@ -96,8 +96,18 @@ Candidates = namedtuple(
         "root",  # cluster root grain of each contact (int64)
         "near",  # Verlet indices of open pairs near contact; -1 once added (int64)
         "near_un",  # their u_n- before the step
+        # their geometry (positions do not move during the solve): i, j (int32), unit
+        # normal, centre distance, gap, image index (int8)
+        "near_i",
+        "near_j",
+        "near_nx",
+        "near_ny",
+        "near_dist",
+        "near_g",
+        "near_img",
+        "link",  # next contact of the same cluster while grouping (int64)
         "parent",  # (N,) union-find over grains (int64)
-        "start",  # (N + 1,) counting-sort offsets by root grain (int64)
+        "head",  # (N,) first contact of each root grain's cluster while grouping (int64)
     ],
 )
 
@@ -125,8 +135,16 @@ def candidate_arrays(cap, n):
         np.empty(cap, dtype=np.int64),
         np.empty(cap, dtype=np.int64),
         np.empty(cap),
+        np.empty(cap, dtype=np.int32),
+        np.empty(cap, dtype=np.int32),
+        np.empty(cap),
+        np.empty(cap),
+        np.empty(cap),
+        np.empty(cap),
+        np.empty(cap, dtype=np.int8),
+        np.empty(cap, dtype=np.int64),
         np.zeros(n, dtype=np.int64),
-        np.zeros(n + 1, dtype=np.int64),
+        np.zeros(n, dtype=np.int64),
     )
 
 
@@ -190,6 +208,13 @@ def find_candidates(
             if g < skin_c:
                 near[nn] = k
                 near_un[nn] = un
+                C.near_i[nn] = i
+                C.near_j[nn] = j
+                C.near_nx[nn] = nx
+                C.near_ny[nn] = ny
+                C.near_dist[nn] = dist
+                C.near_g[nn] = g
+                C.near_img[nn] = img
                 nn += 1
             continue
         if g <= 0.0 or g + dt * un <= 0.0:
@@ -206,12 +231,12 @@ def find_candidates(
 
 
 @njit(cache=True)
-def add_violated(C, nc, nn, x, y, vx, vy, rad, inv_m, pi, pj, pairP, L, delta, shear_rate, dt):
+def add_violated(C, nc, nn, vx, vy, inv_m, pairP, shear_rate, L, dt):
     """Append near pairs that the current velocities would shut (``g + dt u_n+ < 0``).
 
     They enter with the gap law ``b = g / dt`` (they were open under the free motion),
-    ``P = 0`` and ``mark = 1``; their entry in ``near`` is set to -1. Returns the new
-    candidate count.
+    ``P = 0`` and ``mark = 1``; their entry in ``near`` is set to -1. The geometry is the
+    one :func:`find_candidates` stored. Returns the new candidate count.
     """
     gdL = shear_rate * L
     near = C.near
@@ -219,18 +244,17 @@ def add_violated(C, nc, nn, x, y, vx, vy, rad, inv_m, pi, pj, pairP, L, delta, s
         k = near[q]
         if k < 0:
             continue
-        i = pi[k]
-        j = pj[k]
-        dx, dy, img = pair_separation(x[i], y[i], x[j], y[j], L, delta)
-        dist = np.sqrt(dx * dx + dy * dy)
-        g = dist - rad[i] - rad[j]
-        nx = dx / dist
-        ny = dy / dist
+        i = C.near_i[q]
+        j = C.near_j[q]
+        nx = C.near_nx[q]
+        ny = C.near_ny[q]
+        g = C.near_g[q]
+        img = C.near_img[q]
         unp = (vx[j] + img * gdL - vx[i]) * nx + (vy[j] - vy[i]) * ny
         if g + dt * unp < 0.0:
             mu = 1.0 / (inv_m[i] + inv_m[j])
-            _record(C, nc, k, i, j, nx, ny, dist, g, C.near_un[q], img, gdL, mu, g / dt,
-                    pairP[k], 0.0)  # fmt: skip
+            _record(C, nc, k, i, j, nx, ny, C.near_dist[q], g, C.near_un[q], img, gdL, mu,
+                    g / dt, pairP[k], 0.0)  # fmt: skip
             C.mark[nc] = 1
             near[q] = -1
             nc += 1
@@ -254,18 +278,19 @@ def _clusters(C, nc, by_cluster, only_marked):
     """Group candidates ``0..nc-1`` by connected cluster into ``C.order``; returns the count.
 
     ``C.root[a]`` becomes the cluster's root grain (0 for all if not ``by_cluster``: one
-    cluster). Contacts of a cluster are contiguous in ``C.order`` and in increasing index
-    within it (a stable counting sort by root). With ``only_marked``, only the clusters
-    holding a contact with ``C.mark == 1`` are listed (their contacts all get ``mark = 1``).
+    cluster). Contacts of a cluster are contiguous in ``C.order``, in increasing index
+    within it; clusters come in the order of their first contact. With ``only_marked``,
+    only the clusters holding a contact with ``C.mark == 1`` are listed. Listed contacts
+    get ``mark = 1``. O(nc): the per-root lists touch only the roots in use.
     """
     ci = C.i
     cj = C.j
     root = C.root
     parent = C.parent
-    start = C.start
+    head = C.head
+    link = C.link
     order = C.order
     mark = C.mark
-    n = parent.shape[0]
     if by_cluster:
         for a in range(nc):
             parent[ci[a]] = ci[a]
@@ -284,26 +309,33 @@ def _clusters(C, nc, by_cluster, only_marked):
         parent[0] = 0
         for a in range(nc):
             root[a] = 0
-    # start[r + 1] counts the listed contacts of root r; a root is listed if flagged in
-    # parent (reused: after the finds, parent[r] == r for every root; -1 marks "listed")
+    # after the finds parent[r] == r for every root r: parent[r] = -1 flags a listed root
     if only_marked:
         for a in range(nc):
             if mark[a]:
                 parent[root[a]] = -1
-    for r in range(n + 1):
-        start[r] = 0
+    else:
+        for a in range(nc):
+            parent[root[a]] = -1
     for a in range(nc):
-        if not only_marked or parent[root[a]] == -1:
-            start[root[a] + 1] += 1
-    for r in range(n):
-        start[r + 1] += start[r]
-    m = start[n]
+        head[root[a]] = -1
+    for a in range(nc - 1, -1, -1):  # backwards, so that each list runs in increasing a
+        r = root[a]
+        if parent[r] == -1:
+            link[a] = head[r]
+            head[r] = a
+    m = 0
     for a in range(nc):
-        if not only_marked or parent[root[a]] == -1:
-            r = root[a]
-            order[start[r]] = a
-            start[r] += 1
-            mark[a] = 1
+        r = root[a]
+        h = head[r]
+        if h < 0:  # -1: root not listed; -2: cluster already written
+            continue
+        while h >= 0:
+            order[m] = h
+            mark[h] = 1
+            m += 1
+            h = link[h]
+        head[r] = -2
     return m
 
 
@@ -448,10 +480,8 @@ def apply_impulses(C, nc, vx, vy, inv_m):
 
 
 @njit(cache=True)
-def solve_step(
-    C, nc, nn, x, y, vx, vy, rad, inv_m, pi, pj, pairP, L, delta, shear_rate, dt, tol,
-    max_iter, vref, by_cluster, omega,
-):  # fmt: skip
+def solve_step(C, nc, nn, vx, vy, inv_m, pairP, shear_rate, L, dt, tol, max_iter, vref,
+               by_cluster, omega):  # fmt: skip
     """Solve the step's frictionless contact problem in place (module docstring).
 
     On entry ``vx, vy`` are the free (pre-step) velocities and ``C.P[:nc]`` the warm-start
@@ -478,8 +508,7 @@ def solve_step(
     capped = False
     pending = False  # clusters left unconverged by a capped round
     while True:
-        nc_new = add_violated(C, nc, nn, x, y, vx, vy, rad, inv_m, pi, pj, pairP, L, delta,
-                              shear_rate, dt)  # fmt: skip
+        nc_new = add_violated(C, nc, nn, vx, vy, inv_m, pairP, shear_rate, L, dt)
         grew = nc_new > nc
         nc = nc_new
         if not grew and not pending:
@@ -507,7 +536,7 @@ def solve_step(
 
 
 @njit(cache=True)
-def complementarity(C, nc, nn, x, y, vx, vy, rad, pi, pj, L, delta, shear_rate, dt, vref):
+def complementarity(C, nc, nn, vx, vy, shear_rate, L, dt, vref):
     """True complementarity residual ``max_a |min(P_a / mu_a, w_a)| / v_ref`` (docstring).
 
     Over the ``nc`` candidates (``w = u_n+ + b``) and the near pairs still out of the
@@ -525,15 +554,12 @@ def complementarity(C, nc, nn, x, y, vx, vy, rad, pi, pj, L, delta, shear_rate, 
         if c > r:
             r = c
     for q in range(nn):
-        k = C.near[q]
-        if k < 0:
+        if C.near[q] < 0:
             continue
-        i = pi[k]
-        j = pj[k]
-        dx, dy, img = pair_separation(x[i], y[i], x[j], y[j], L, delta)
-        dist = np.sqrt(dx * dx + dy * dy)
-        g = dist - rad[i] - rad[j]
-        w = g / dt + ((vx[j] + img * gdL - vx[i]) * dx + (vy[j] - vy[i]) * dy) / dist
+        i = C.near_i[q]
+        j = C.near_j[q]
+        unp = (vx[j] + C.near_img[q] * gdL - vx[i]) * C.near_nx[q] + (vy[j] - vy[i]) * C.near_ny[q]
+        w = C.near_g[q] / dt + unp
         if -w > r:
             r = -w
     return r / vref

@@ -276,6 +276,8 @@ def collapse_table(obs: pd.DataFrame, estimator: str = "corr") -> pd.DataFrame:
                         v, dv = rv, _f(row.get(f"rhs_{part}_{est}{reduced}_err"))
                     rec[f"rhs_{part}_{est}{suffix}"] = v
                     rec[f"rhs_{part}_{est}{suffix}_err"] = dv
+        # 1: xi_ratio_corr (and so rhs_*_corr) is an upper bound (docs/xi.md)
+        rec["xi_ratio_corr_upper"] = _f(row.get("xi_ratio_corr_upper"))
         rec["path"] = row.get("path", "")
         out.append(rec)
     cols = ["e", "nu", "dt", "xi_estimator"]
@@ -286,7 +288,7 @@ def collapse_table(obs: pd.DataFrame, estimator: str = "corr") -> pd.DataFrame:
         for suffix in ("", "_interp"):
             for part in ("p", "s", "xx"):
                 cols += [f"rhs_{part}_{est}{suffix}", f"rhs_{part}_{est}{suffix}_err"]
-    cols.append("path")
+    cols += ["xi_ratio_corr_upper", "path"]
     return pd.DataFrame(out, columns=cols)
 
 
@@ -297,3 +299,101 @@ def write_csv(df: pd.DataFrame, path) -> None:
     tmp = path.with_name(path.name + ".part")
     df.to_csv(tmp, index=False, float_format="%.10g")
     tmp.replace(path)
+
+
+# ---------------------------------------------------------------- collapse statistics -----
+
+COLLAPSE_STATS_COLUMNS = [
+    "estimator", "headline", "part", "cells", "cells_shown", "cells_upper_bound",
+    "fraction_within_x2", "decades_lhs", "median_abs_log10",
+]  # fmt: skip
+
+
+def collapse_stats(col: pd.DataFrame, headline: str) -> pd.DataFrame:
+    """How well the model collapses the data, per estimator and relation (docs/xi.md).
+
+    From a :func:`collapse_table` (closed-form rhs), for each estimator in ESTIMATORS and part
+    (p, s, xx): ``cells`` (rows), ``cells_shown`` (lhs > 0 and rhs > 0, both finite: the cells
+    a log-log plot shows), ``cells_upper_bound`` (of those, corr cells whose xi is an upper
+    bound), ``fraction_within_x2`` (shown cells with 1/2 <= lhs/rhs <= 2),
+    ``decades_lhs`` (log10 of max lhs / min lhs over the shown) and ``median_abs_log10``
+    (median |log10(lhs/rhs)| over the shown). No parameter: nothing here is tuned."""
+    rows = []
+    n = len(col)
+    for est in ESTIMATORS:
+        for part in ("p", "s", "xx"):
+            lhs = pd.to_numeric(col.get(f"lhs_{part}"), errors="coerce").to_numpy(float)
+            rhs = pd.to_numeric(col.get(f"rhs_{part}_{est}"), errors="coerce").to_numpy(float)
+            shown = np.isfinite(lhs) & np.isfinite(rhs) & (lhs > 0) & (rhs > 0)
+            lr = np.log10(lhs[shown] / rhs[shown])
+            upper = 0
+            if est == "corr" and "xi_ratio_corr_upper" in col:
+                flag = pd.to_numeric(col["xi_ratio_corr_upper"], errors="coerce").to_numpy()
+                upper = int(np.sum(shown & (flag == 1)))
+            k = int(shown.sum())
+            nan = math.nan
+            rows.append({
+                "estimator": est, "headline": est == headline, "part": part, "cells": n,
+                "cells_shown": k, "cells_upper_bound": upper,
+                "fraction_within_x2": float(np.mean(np.abs(lr) <= math.log10(2))) if k else nan,
+                "decades_lhs": float(np.log10(lhs[shown].max() / lhs[shown].min())) if k else nan,
+                "median_abs_log10": float(np.median(np.abs(lr))) if k else nan,
+            })  # fmt: skip
+    return pd.DataFrame(rows, columns=COLLAPSE_STATS_COLUMNS)
+
+
+# ---------------------------------------------------------------- N-dependence ------------
+
+# "changes with N": the values at the smallest and largest N differ by more than
+# BOX_SIGMAS combined standard errors AND by more than BOX_REL of the smaller-N value
+# (docs/xi.md, fixed before the N series was run)
+BOX_SIGMAS = 3.0
+BOX_REL = 0.2
+
+
+def _changes(a, ae, b, be) -> bool:
+    if not all(math.isfinite(v) for v in (a, b)):
+        return False
+    sig = math.hypot(ae if math.isfinite(ae) else 0.0, be if math.isfinite(be) else 0.0)
+    return abs(b - a) > BOX_SIGMAS * sig and abs(b - a) > BOX_REL * abs(a)
+
+
+def size_table(obs: pd.DataFrame) -> pd.DataFrame:
+    """The N-dependence of each force-network size estimator (issue 11 item 4).
+
+    ``obs``: an :func:`observables_table` of the N series (cells at several ``n_grains``).
+    One row per (e, nu, n_grains): ``xi_ratio_<est>`` and ``lhs_p`` with errors, and per
+    (e, nu) the verdicts ``changes_lhs_p`` and ``box_limited_<est>``: the estimator changes
+    with N (see BOX_SIGMAS, BOX_REL, between the smallest and the largest N) while lhs_p does
+    not. A cell with a single N gets no verdict (NaN)."""
+    keys = [f"xi_ratio_{e}" for e in ESTIMATORS] + ["lhs_p"]
+    cols = ["e", "nu", "n_grains"]
+    for k in keys:
+        cols += [k, f"{k}_err"]
+    cols += ["xi_ratio_corr_upper", "changes_lhs_p"] + [f"box_limited_{e}" for e in ESTIMATORS]
+    out = []
+    if len(obs) == 0:
+        return pd.DataFrame(out, columns=cols)
+    for (e, nu), g in obs.groupby(["e", "nu"], sort=True):
+        g = g.sort_values("n_grains")
+        verdict: dict = {}
+        if g["n_grains"].nunique() >= 2:
+            lo, hi = g.iloc[0], g.iloc[-1]
+
+            def ch(k, lo=lo, hi=hi):
+                return _changes(
+                    _f(lo.get(k)), _f(lo.get(f"{k}_err")), _f(hi.get(k)), _f(hi.get(f"{k}_err"))
+                )
+
+            verdict["changes_lhs_p"] = ch("lhs_p")
+            for est in ESTIMATORS:
+                verdict[f"box_limited_{est}"] = ch(f"xi_ratio_{est}") and not ch("lhs_p")
+        for row in g.to_dict("records"):
+            rec = {"e": e, "nu": nu, "n_grains": row["n_grains"]}
+            for k in keys:
+                rec[k], rec[f"{k}_err"] = _f(row.get(k)), _f(row.get(f"{k}_err"))
+            rec["xi_ratio_corr_upper"] = _f(row.get("xi_ratio_corr_upper"))
+            for k in cols[-1 - len(ESTIMATORS) :]:
+                rec[k] = verdict.get(k, math.nan)
+            out.append(rec)
+    return pd.DataFrame(out, columns=cols)

@@ -25,7 +25,7 @@ import matplotlib.ticker  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from granular.contracts import ESTIMATORS, FIGURES  # noqa: E402
+from granular.contracts import ESTIMATORS, FIGURES, XI_FIGURES  # noqa: E402
 from granular.errors import UserError  # noqa: E402
 
 PHI_PAPER = 0.83  # the paper's Phi for all (e, nu)
@@ -557,11 +557,21 @@ def fig_collapse(col_df, xi_estimator="corr"):
             ax, col(col_df, f"lhs_{part}"), col(col_df, f"lhs_{part}_err"),
             rhs, col(col_df, f"{key}_err"), colours, e,
         )  # fmt: skip
+        if xi_estimator == "corr":  # cells whose ell is an upper bound: so is their rhs
+            lhs, up = col(col_df, f"lhs_{part}"), col(col_df, "xi_ratio_corr_upper") == 1
+            m = up & np.isfinite(lhs) & np.isfinite(rhs) & (lhs > 0) & (rhs > 0)
+            if m.any():
+                ax.plot(rhs[m], lhs[m], "v", mfc="none", mec="k", ms=8, label="rhs: upper bound")
         _finish_loglog(ax, shown, hidden, f"rhs (force network model, {part})", "lhs " + lab)
         if shown:
             ax.legend(fontsize=7, loc="upper left")
+    what = {
+        "corr": "corr (xi/xi_el = 1 + ell, ell the grain-force correlation length; docs/xi.md)",
+        "span": "span (cluster diameter in links)",
+        "chem": "chem (1 + mean chemical distance)",
+    }.get(xi_estimator, xi_estimator)
     fig.suptitle(
-        f"Force network model, no fitted parameter: xi estimator '{xi_estimator}', "
+        f"Force network model, no fitted parameter: headline xi estimator {what}; "
         r"L = xi/xi_el - 1 at real L (closed-form geometric sums)",
         fontsize=10,
     )
@@ -596,6 +606,101 @@ def fig_collapse_estimators(col_df):
         "Collapse under each force-network size estimator; filled: closed-form real-L sums, "
         "open: linear interpolation between integer partial sums",
         fontsize=10,
+    )
+    return fig
+
+
+# ---------------------------------------------------------------- xi (issue 11) -----------
+
+
+def read_distributions(cell) -> tuple[dict, dict]:
+    """``(observables, distributions)`` of a reduced cell directory (its observables.json and
+    observables.distributions.json); :class:`UserError` if either is missing or unreadable."""
+    cell = Path(cell)
+    out = []
+    for name in ("observables.json", "observables.distributions.json"):
+        path = cell / name
+        try:
+            out.append(json.loads(path.read_text()))
+        except (OSError, json.JSONDecodeError):
+            raise UserError(f"{str(path)!r} is missing or unreadable (reduce the cell)") from None
+    return out[0], out[1]
+
+
+def fig_deflection(cells: list):
+    """Measured P_C(x) of the long-lived network (SPEC 4 normalisation: integral 2 over
+    x <= 2 pi/3) of each reduced cell directory in ``cells``, against the uniform angle
+    (3/pi on [0, 2 pi/3], i.e. x uniform on [-2 pi/3, 2 pi/3] folded) whose Phi is
+    3 sqrt(3)/(2 pi) = 0.827: the paper's 0.83."""
+    fig, ax = plt.subplots(figsize=(6.4, 4.4), constrained_layout=True)
+    for k, cell in enumerate(cells):
+        obs, dist = read_distributions(cell)
+        edges = np.asarray(dist.get("x_edges", []), dtype=float)
+        pc = np.asarray([math.nan if v is None else v for v in dist.get("P_C_x", [])], float)
+        if edges.size < 2 or pc.size != edges.size - 1:
+            raise UserError(f"{str(cell)!r} has no P_C(x) histogram (reduce it again)")
+        deg = np.degrees(edges)
+        phi = obs.get("Phi")
+        phi = math.nan if phi is None else float(phi)
+        lab = f"e = {obs.get('e'):g}, nu = {obs.get('nu'):.3g}: Phi = {phi:.2f}"
+        ax.stairs(pc * math.pi / 180.0, deg, color=f"C{k}", lw=1.5, label=lab)
+    ax.plot([0, 120], [3 / 180.0] * 2, "k--", lw=1, label="uniform: Phi = 3 sqrt(3)/(2 pi) = 0.83")
+    ax.axvline(120, color="0.6", lw=0.8)
+    ax.set_xlabel("deflection angle x [deg] (x = 0: straight chain)")
+    ax.set_ylabel(r"$P_C(x)$ per degree ($\int_0^{120} P_C\,dx = 2$)")
+    ax.set_xlim(0, 180)
+    ax.legend(fontsize=8)
+    ax.set_title(
+        "Deflection angles against the uniform angle (the paper's Phi = 0.83 is its value)",
+        fontsize=9,
+    )
+    return fig
+
+
+def fig_xi_vs_n(size_df):
+    """Each force-network size estimator's xi/xi_el (top) and lhs_p (bottom) against N, one
+    column per (e, nu) of the N series; an estimator that changes with N while lhs_p does
+    not is labelled box-limited (granular.study.collect.size_table)."""
+    cells = size_df[["e", "nu"]].drop_duplicates().sort_values(["e", "nu"]).to_numpy()
+    if len(cells) == 0:
+        raise UserError("the N-series table has no rows")
+    fig, axes = plt.subplots(
+        2, len(cells), figsize=(3.6 * len(cells) + 0.5, 6.4), constrained_layout=True,
+        squeeze=False, sharex=True,
+    )  # fmt: skip
+    markers = {"span": "s", "chem": "^", "corr": "o"}
+    for j, (e, nu) in enumerate(cells):
+        g = size_df[np.isclose(size_df["e"], e) & np.isclose(size_df["nu"], nu)]
+        g = g.sort_values("n_grains")
+        n = col(g, "n_grains")
+        top, bot = axes[0, j], axes[1, j]
+        for k, est in enumerate(ESTIMATORS):
+            box = col(g, f"box_limited_{est}")
+            tag = " (box-limited)" if np.any(box == 1) else ""
+            top.errorbar(
+                n, col(g, f"xi_ratio_{est}"), yerr=np.nan_to_num(col(g, f"xi_ratio_{est}_err")),
+                marker=markers.get(est, "o"), color=f"C{k}", capsize=2, label=est + tag,
+            )  # fmt: skip
+        bot.errorbar(
+            n, col(g, "lhs_p"), yerr=np.nan_to_num(col(g, "lhs_p_err")), marker="o",
+            color="k", capsize=2,
+        )  # fmt: skip
+        top.set_title(f"e = {e:g}, nu = {nu:g}", fontsize=9)
+        top.set_yscale("log")
+        top.legend(fontsize=7)
+        bot.set_xscale("log")
+        bot.set_xlabel("N")
+        changes = col(g, "changes_lhs_p")
+        if np.any(np.isfinite(changes)):
+            word = "changes" if np.any(changes == 1) else "does not change"
+            bot.text(0.03, 0.95, f"lhs_p {word} with N", transform=bot.transAxes,
+                     va="top", fontsize=8)  # fmt: skip
+    axes[0, 0].set_ylabel(r"$\xi/\xi_{el}$")
+    axes[1, 0].set_ylabel(r"lhs$_p = (p^s - p^{bc})/p^{bc}$")
+    fig.suptitle(
+        "N-dependence of the force-network size estimators; box-limited: changes with N "
+        "(> 3 sigma and > 20 %) while lhs_p does not",
+        fontsize=9,
     )
     return fig
 
@@ -659,11 +764,13 @@ def make_figure(
     e_values=None,
     xi_estimator: str = "corr",
     xi_threshold: float = 1.25,
+    cells=None,
+    size=None,
 ) -> list[Path]:
     """Draw figure ``name`` (one of :data:`granular.contracts.FIGURES`) from the given table
     paths and write ``out`` (.png) and its .pdf. Returns the written paths."""
-    if name not in FIGURES:
-        raise UserError(f"unknown figure {name!r}; one of {', '.join(FIGURES)}")
+    if name not in FIGURES + XI_FIGURES:
+        raise UserError(f"unknown figure {name!r}; one of {', '.join(FIGURES + XI_FIGURES)}")
     if name in ("stress_large_e", "stress_small_e"):
         obs = read_table(observables, "observables")
         eq = read_table(equilibrium, "equilibrium") if equilibrium else None
@@ -682,6 +789,12 @@ def make_figure(
         fig = fig_collapse(read_table(collapse, "collapse"), xi_estimator)
     elif name == "collapse_estimators":
         fig = fig_collapse_estimators(read_table(collapse, "collapse"))
+    elif name == "deflection":
+        if not cells:
+            raise UserError("the deflection figure needs --cells DIR [DIR ...] (reduced cells)")
+        fig = fig_deflection(list(cells))
+    elif name == "xi_vs_n":
+        fig = fig_xi_vs_n(read_table(size, "N-series"))
     else:
         fig = fig_speed_vs_error(read_table(speed_vs_error, "speed-vs-error"))
     return save(fig, out)
