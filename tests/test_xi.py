@@ -159,3 +159,39 @@ def test_deflection_histogram_and_pc_normalisation():
     centres = 0.5 * (edges[:-1] + edges[1:])
     phi = np.sum(pc * np.cos(centres) * np.diff(edges))
     assert phi == pytest.approx(3 * np.sqrt(3) / (2 * np.pi), rel=2e-3)  # midpoint rule
+
+
+def test_collapse_stats_by_hand():
+    import pandas as pd
+
+    from granular.study.collect import collapse_stats
+
+    col = pd.DataFrame({"lhs_p": [1.0, 10.0, 100.0, -1.0], "xi_ratio_corr_upper": [0, 1, 0, 0]})
+    for est in ("span", "chem", "corr"):
+        col[f"rhs_p_{est}"] = [1.0, 25.0, 100.0, 1.0]
+    st = collapse_stats(col, "corr")
+    r = st[(st.estimator == "corr") & (st.part == "p")].iloc[0]
+    assert r.cells == 4 and r.cells_shown == 3 and r.cells_upper_bound == 1 and r.headline
+    assert r.fraction_within_x2 == pytest.approx(2 / 3)  # 10 / 25 is beyond a factor 2
+    assert r.decades_lhs == pytest.approx(2.0) and r.median_abs_log10 == 0.0
+    assert st[(st.estimator == "span") & (st.part == "s")].iloc[0].cells_shown == 0
+
+
+def test_size_table_labels_box_limited_estimators():
+    import pandas as pd
+
+    from granular.study.collect import size_table
+
+    obs = pd.DataFrame({
+        "e": [0.0, 0.0], "nu": [0.79, 0.79], "n_grains": [1000, 4000],
+        "xi_ratio_span": [20.0, 40.0], "xi_ratio_span_err": [1.0, 1.0],  # doubles with N
+        "xi_ratio_chem": [10.0, 10.5], "xi_ratio_chem_err": [0.2, 0.2],  # 5 %: not material
+        "xi_ratio_corr": [3.0, 3.1], "xi_ratio_corr_err": [0.1, 0.1],
+        "lhs_p": [8.0, 8.2], "lhs_p_err": [0.3, 0.3],
+    })  # fmt: skip
+    t = size_table(obs)
+    assert len(t) == 2 and bool(t.box_limited_span.iloc[0]) and not t.changes_lhs_p.iloc[0]
+    assert not t.box_limited_chem.iloc[0] and not t.box_limited_corr.iloc[0]
+    # the lhs changing too: nothing is labelled box-limited
+    obs.loc[1, "lhs_p"] = 16.0
+    assert not size_table(obs).box_limited_span.iloc[0]

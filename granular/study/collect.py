@@ -303,6 +303,13 @@ def write_csv(df: pd.DataFrame, path) -> None:
 
 # ---------------------------------------------------------------- collapse statistics -----
 
+def _column(df: pd.DataFrame, name: str) -> np.ndarray:
+    """A column as floats (NaN where not numeric; all NaN when the column is absent)."""
+    if name not in df:
+        return np.full(len(df), math.nan)
+    return pd.to_numeric(df[name], errors="coerce").to_numpy(float)
+
+
 COLLAPSE_STATS_COLUMNS = [
     "estimator", "headline", "part", "cells", "cells_shown", "cells_upper_bound",
     "fraction_within_x2", "decades_lhs", "median_abs_log10",
@@ -322,8 +329,7 @@ def collapse_stats(col: pd.DataFrame, headline: str) -> pd.DataFrame:
     n = len(col)
     for est in ESTIMATORS:
         for part in ("p", "s", "xx"):
-            lhs = pd.to_numeric(col.get(f"lhs_{part}"), errors="coerce").to_numpy(float)
-            rhs = pd.to_numeric(col.get(f"rhs_{part}_{est}"), errors="coerce").to_numpy(float)
+            lhs, rhs = _column(col, f"lhs_{part}"), _column(col, f"rhs_{part}_{est}")
             shown = np.isfinite(lhs) & np.isfinite(rhs) & (lhs > 0) & (rhs > 0)
             lr = np.log10(lhs[shown] / rhs[shown])
             upper = 0
