@@ -1,0 +1,319 @@
+# Issue 11 (docs/xi.md): the force-network size estimators.
+#
+# Always: results/tables/collapse_stats.csv (collapse statistics of each estimator, computed
+# by granular.study.collect.collapse_stats) and the deflection figure (measured P_C(x) of a
+# dense and a moderate cell against the uniform angle, where the paper's Phi = 0.83 comes
+# from).
+#
+# With size_series.enabled (config/converged.yaml; a small form in config/quick.yaml so the
+# rules are exercised; off in config/config.yaml, whose 60-minute budget N = 4000 near jamming
+# would break): the N series. Each (N, e, nu) is run with its own elastic equilibrium run at
+# that N, reduced, tabulated (results/tables/xi_vs_n.csv: every estimator's xi/xi_el and
+# lhs_p against N, box-limited labels) and drawn (results/figures/xi_vs_n.{png,pdf}).
+
+SIZE = config.get("size_series", {}) or {}
+SIZE_ON = bool(SIZE.get("enabled", False))
+
+
+def _size_runs():
+    """(N, e, nu) of the N series: every N at every cell, then the extra runs."""
+    out = []
+    for n in SIZE.get("n_grains", []):
+        for c in SIZE.get("cells", []):
+            out.append((int(n), fmt(c["e"]), fmt(c["nu"])))
+    for x in SIZE.get("extra", []) or []:
+        out.append((int(x["n_grains"]), fmt(x["e"]), fmt(x["nu"])))
+    return sorted(set(out), key=lambda r: (r[0], float(r[1]), float(r[2])))
+
+
+SIZE_RUNS = _size_runs() if SIZE_ON else []
+SIZE_DT = fmt(SIZE.get("dt", 0.002))
+
+
+def size_dir(n, e, nu):
+    return f"results/size/N={n}/e={e}/nu={nu}/dt={SIZE_DT}"
+
+
+def size_eq_dir(n, nu):
+    return f"results/size/N={n}/equilibrium/nu={nu}"
+
+
+def _size_cell_runtime(wildcards, attempt):
+    m = expected_minutes(wildcards.nu, SIZE_DT, SIZE["strain"], int(wildcards.n))
+    return runtime_min(m, attempt)
+
+
+def _size_eq_runtime(wildcards, attempt):
+    m = expected_minutes(wildcards.nu, EQUIL["dt"], EQUIL["time"], int(wildcards.n))
+    return runtime_min(m, attempt)
+
+
+def _size_mem_mb(wildcards):
+    return int(config["resources"]["mem_mb_base"] + 0.01 * int(wildcards.n))
+
+
+# the deflection figure: the grid cells nearest a dense and a moderate cell
+XI_DEFLECTION_CELLS = [
+    nearest_cell(c["e"], c["nu"])
+    for c in FIGS.get(
+        "deflection_cells", [{"e": 0.0, "nu": 0.79}, {"e": 0.5, "nu": 0.7}]
+    )
+]
+
+XI_TARGETS = [
+    "results/tables/collapse_stats.csv",
+    "results/figures/deflection.png",
+    "results/figures/deflection.pdf",
+]
+if SIZE_ON:
+    XI_TARGETS += [
+        "results/tables/xi_vs_n.csv",
+        "results/figures/xi_vs_n.png",
+        "results/figures/xi_vs_n.pdf",
+    ]
+
+
+wildcard_constraints:
+    n=r"[0-9]+",
+
+
+rule collapse_stats:
+    """Collapse statistics of each xi estimator (docs/xi.md): cells shown, fraction within
+    a factor 2, decades of lhs spanned, median |log10(lhs/rhs)|."""
+    input:
+        cells=[f"{cell_dir(*c)}/observables.json" for c in CELLS],
+    output:
+        stats=report(
+            "results/tables/collapse_stats.csv",
+            caption="../report/collapse_stats.rst",
+            category="Tables",
+        ),
+        obs=temp("results/tables/.collapse_stats.observables.csv"),
+    log:
+        "results/logs/collapse_stats.log",
+    conda:
+        "../envs/granular.yaml"
+    params:
+        estimator=FIGS["xi_estimator"],
+        version=VERSION,
+        src=SRC["collect"],
+    shell:
+        "granular collect --cells {input.cells} --xi-estimator {params.estimator}"
+        " --out-observables {output.obs} --out-collapse-stats {output.stats} > {log} 2>&1"
+
+
+rule figure_deflection:
+    """Measured P_C(x) of a dense and a moderate cell against the uniform angle."""
+    input:
+        obs=[f"{cell_dir(*c)}/observables.json" for c in XI_DEFLECTION_CELLS],
+    output:
+        png=report(
+            "results/figures/deflection.png",
+            caption="../report/deflection.rst",
+            category="Figures",
+            subcategory="Force network",
+        ),
+        pdf="results/figures/deflection.pdf",
+    log:
+        "results/logs/figures/deflection.log",
+    conda:
+        "../envs/granular.yaml"
+    params:
+        cells=" ".join(cell_dir(*c) for c in XI_DEFLECTION_CELLS),
+        src=SRC["plot"],
+    shell:
+        "granular plot deflection --cells {params.cells} --out {output.png} > {log} 2>&1"
+
+
+rule size_equilibrate:
+    """The elastic equilibrium run of the N series at (N, nu)."""
+    input:
+        canonical,
+    output:
+        run="results/size/N={n}/equilibrium/nu={nu}/run.json",
+        series="results/size/N={n}/equilibrium/nu={nu}/series.parquet",
+        contacts="results/size/N={n}/equilibrium/nu={nu}/contacts.parquet",
+        grains="results/size/N={n}/equilibrium/nu={nu}/grains.parquet",
+    log:
+        "results/logs/size_equilibrate/N={n}/nu={nu}.log",
+    benchmark:
+        "results/benchmarks/size_equilibrate/N={n}/nu={nu}.tsv"
+    conda:
+        "../envs/granular.yaml"
+    threads: config["threads"]
+    resources:
+        runtime=_size_eq_runtime,
+        mem_mb=_size_mem_mb,
+        cpus_per_task=lambda wc, threads: threads,
+    params:
+        out=lambda wc: size_eq_dir(wc.n, wc.nu),
+        seed=config["seed"],
+        poly=config["polydispersity"],
+        time=EQUIL["time"],
+        dt=EQUIL["dt"],
+        extra=" ".join(
+            [
+                opt("--T0", EQUIL.get("T0")),
+                opt("--transient", EQUIL.get("transient")),
+                opt("--tol", EQUIL.get("tol")),
+                opt("--sample-every", EQUIL.get("sample_every")),
+            ]
+        ),
+        version=VERSION,
+        src=SRC["simulate"],
+    shell:
+        "NUMBA_NUM_THREADS={threads} granular simulate --resume"
+        " --shear-rate 0 --e 1 --nu {wildcards.nu} --dt {params.dt} --time {params.time}"
+        " --out {params.out} --n-grains {wildcards.n} --seed {params.seed}"
+        " --polydispersity {params.poly} {params.extra} --threads {threads}"
+        " > {log} 2>&1"
+
+
+rule size_simulate:
+    """A sheared cell of the N series: N grains at (e, nu), the series' dt and strain."""
+    input:
+        canonical,
+    output:
+        run="results/size/N={n}/e={e}/nu={nu}/dt={dt}/run.json",
+        series="results/size/N={n}/e={e}/nu={nu}/dt={dt}/series.parquet",
+        contacts="results/size/N={n}/e={e}/nu={nu}/dt={dt}/contacts.parquet",
+        grains="results/size/N={n}/e={e}/nu={nu}/dt={dt}/grains.parquet",
+    log:
+        "results/logs/size_simulate/N={n}/e={e}/nu={nu}/dt={dt}.log",
+    benchmark:
+        "results/benchmarks/size_simulate/N={n}/e={e}/nu={nu}/dt={dt}.tsv"
+    conda:
+        "../envs/granular.yaml"
+    threads: config["threads"]
+    resources:
+        runtime=_size_cell_runtime,
+        mem_mb=_size_mem_mb,
+        cpus_per_task=lambda wc, threads: threads,
+    params:
+        out=lambda wc: size_dir(wc.n, wc.e, wc.nu),
+        seed=config["seed"],
+        poly=config["polydispersity"],
+        strain=SIZE.get("strain"),
+        transient=SIZE.get("transient"),
+        extra=SHEAR_EXTRA,
+        version=VERSION,
+        src=SRC["simulate"],
+    shell:
+        "NUMBA_NUM_THREADS={threads} granular simulate --resume"
+        " --e {wildcards.e} --nu {wildcards.nu} --dt {wildcards.dt} --out {params.out}"
+        " --n-grains {wildcards.n} --strain {params.strain} --transient {params.transient}"
+        " --seed {params.seed} --polydispersity {params.poly} {params.extra}"
+        " --threads {threads} > {log} 2>&1"
+
+
+rule size_reduce_equilibrium:
+    """Observables of an N-series equilibrium run (chi, C_v and ell at that N)."""
+    input:
+        canonical,
+        run="results/size/N={n}/equilibrium/nu={nu}/run.json",
+        series="results/size/N={n}/equilibrium/nu={nu}/series.parquet",
+        contacts="results/size/N={n}/equilibrium/nu={nu}/contacts.parquet",
+        grains="results/size/N={n}/equilibrium/nu={nu}/grains.parquet",
+    output:
+        "results/size/N={n}/equilibrium/nu={nu}/observables.json",
+    log:
+        "results/logs/size_reduce_equilibrium/N={n}/nu={nu}.log",
+    benchmark:
+        "results/benchmarks/size_reduce_equilibrium/N={n}/nu={nu}.tsv"
+    conda:
+        "../envs/granular.yaml"
+    threads: 1
+    resources:
+        runtime=30,
+        mem_mb=_size_mem_mb,
+    params:
+        dir=lambda wc: size_eq_dir(wc.n, wc.nu),
+        version=VERSION,
+        src=SRC["reduce"],
+    shell:
+        "NUMBA_NUM_THREADS={threads} granular reduce {params.dir} --out {output}"
+        " > {log} 2>&1"
+
+
+rule size_reduce:
+    """Observables of an N-series cell, against the equilibrium run at the same N."""
+    input:
+        canonical,
+        run="results/size/N={n}/e={e}/nu={nu}/dt={dt}/run.json",
+        series="results/size/N={n}/e={e}/nu={nu}/dt={dt}/series.parquet",
+        contacts="results/size/N={n}/e={e}/nu={nu}/dt={dt}/contacts.parquet",
+        grains="results/size/N={n}/e={e}/nu={nu}/dt={dt}/grains.parquet",
+        eq="results/size/N={n}/equilibrium/nu={nu}/observables.json",
+    output:
+        obs="results/size/N={n}/e={e}/nu={nu}/dt={dt}/observables.json",
+        dist="results/size/N={n}/e={e}/nu={nu}/dt={dt}/observables.distributions.json",
+    log:
+        "results/logs/size_reduce/N={n}/e={e}/nu={nu}/dt={dt}.log",
+    benchmark:
+        "results/benchmarks/size_reduce/N={n}/e={e}/nu={nu}/dt={dt}.tsv"
+    conda:
+        "../envs/granular.yaml"
+    threads: 1
+    resources:
+        runtime=30,
+        mem_mb=_size_mem_mb,
+    params:
+        dir=lambda wc: size_dir(wc.n, wc.e, wc.nu),
+        eq=lambda wc: size_eq_dir(wc.n, wc.nu),
+        version=VERSION,
+        src=SRC["reduce"],
+    shell:
+        "NUMBA_NUM_THREADS={threads} granular reduce {params.dir}"
+        " --equilibrium {params.eq} --out {output.obs} > {log} 2>&1"
+
+
+rule size_table:
+    """xi_vs_n.csv: every estimator's xi/xi_el and lhs_p against N, box-limited labels."""
+    input:
+        cells=[f"{size_dir(*r)}/observables.json" for r in SIZE_RUNS],
+    output:
+        table=report(
+            "results/tables/xi_vs_n.csv",
+            caption="../report/xi_vs_n.rst",
+            category="Tables",
+        ),
+        obs="results/tables/size_observables.csv",
+    log:
+        "results/logs/size_table.log",
+    conda:
+        "../envs/granular.yaml"
+    params:
+        version=VERSION,
+        src=SRC["collect"],
+    shell:
+        "granular collect --cells {input.cells} --out-observables {output.obs}"
+        " --out-size {output.table} > {log} 2>&1"
+
+
+rule figure_xi_vs_n:
+    """Each estimator's xi/xi_el and lhs_p against N (box-limited labelled)."""
+    input:
+        table="results/tables/xi_vs_n.csv",
+    output:
+        png=report(
+            "results/figures/xi_vs_n.png",
+            caption="../report/xi_vs_n.rst",
+            category="Figures",
+            subcategory="Force network",
+        ),
+        pdf="results/figures/xi_vs_n.pdf",
+    log:
+        "results/logs/figures/xi_vs_n.log",
+    conda:
+        "../envs/granular.yaml"
+    params:
+        src=SRC["plot"],
+    shell:
+        "granular plot xi_vs_n --size {input.table} --out {output.png} > {log} 2>&1"
+
+
+localrules:
+    collapse_stats,
+    figure_deflection,
+    size_table,
+    figure_xi_vs_n,
