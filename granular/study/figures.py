@@ -241,7 +241,8 @@ def cell_angular(cell, nbins: int = 36) -> dict:
     C(theta) normalised to integrate to 1 over [0, 2 pi), F_bc(theta)/<F_bc> the mean
     collisional force per bin over the mean.
     Returns a dict with ``theta`` [rad, bin centres], ``C``, ``Fbc`` (arrays, shape
-    (nbins,)), the fit coefficients ``a_c, a_c_prime, a_f, a_f_prime`` (from the reduction
+    (nbins,)), ``theta_edges`` (shape (nbins + 1,); absent for the observables.json keys),
+    the fit coefficients ``a_c, a_c_prime, a_f, a_f_prime`` (from the reduction
     when present, else from the fabric tensors of the same contacts), ``e``, ``nu``, ``dt``,
     ``source`` and ``n_contacts``."""
     cell = Path(cell)
@@ -263,6 +264,7 @@ def cell_angular(cell, nbins: int = 36) -> dict:
             edges = np.asarray(dist["theta_edges"], float)
             out.update(
                 theta=0.5 * (edges[1:] + edges[:-1]),
+                theta_edges=edges,
                 C=np.asarray(dist["C_theta"], float),
                 Fbc=np.asarray(dist["Fbc_theta_over_mean"], float),
                 source="reduced histograms",
@@ -300,6 +302,7 @@ def cell_angular(cell, nbins: int = 36) -> dict:
         fbin = np.where(counts > 0, fsum / counts, np.nan) / mean_f
     out.update(
         theta=0.5 * (edges[1:] + edges[:-1]),
+        theta_edges=edges,
         C=counts / (total * width),
         Fbc=fbin,
         source="contacts.parquet (histogrammed by the figure)",
@@ -345,49 +348,136 @@ def _num(v) -> float:
         return math.nan
 
 
+def fourier_fit(edges, y, weights, harmonics=(2,)) -> np.ndarray:
+    """Weighted least-squares fit of bin averages ``y`` (shape (n_bins,)) over bins ``edges``
+    (radians, shape (n_bins + 1,)) by ``A0 (1 + sum_k [s_k sin k theta + c_k cos k theta])``,
+    k in ``harmonics``: the bin-averaged basis of :func:`granular.observables.fabric.
+    fit_contact_histogram` extended to any order, so binning does not bias the fit. Bins
+    with non-finite ``y`` or weight <= 0 are left out; squared residuals are weighted by
+    ``weights`` (the contact counts, as the reduction's force fit). Returns
+    ``[A0, s_k1, c_k1, s_k2, c_k2, ...]`` (NaN if the bins do not determine the fit)."""
+    a, b = np.asarray(edges[:-1], float), np.asarray(edges[1:], float)
+    w = b - a
+    cols = [np.ones_like(a)]
+    for k in harmonics:
+        cols.append((np.cos(k * a) - np.cos(k * b)) / (k * w))  # bin average of sin k theta
+        cols.append((np.sin(k * b) - np.sin(k * a)) / (k * w))  # and of cos k theta
+    B = np.stack(cols, axis=1)
+    y, wt = np.asarray(y, float), np.asarray(weights, float)
+    ok = np.isfinite(y) & np.isfinite(wt) & (wt > 0)
+    if ok.sum() <= B.shape[1]:
+        return np.full(B.shape[1], np.nan)
+    sw = np.sqrt(wt[ok])
+    coef, *_ = np.linalg.lstsq(B[ok] * sw[:, None], y[ok] * sw, rcond=None)
+    return np.concatenate([coef[:1], coef[1:] / coef[0]])
+
+
+def _fourier_curve(coef, theta, harmonics):
+    """``A0 (1 + sum_k ...)`` of :func:`fourier_fit` coefficients at ``theta`` [rad]."""
+    out = np.ones_like(theta)
+    for n, k in enumerate(harmonics):
+        out += coef[1 + 2 * n] * np.sin(k * theta) + coef[2 + 2 * n] * np.cos(k * theta)
+    return coef[0] * out
+
+
 def fig_polar(data: dict):
-    """Polar plots of C(theta) and F_bc(theta)/<F_bc> with the first-order fits
-    (1 + a_c sin 2theta + a'_c cos 2theta)/2pi and 1 + a_f sin 2theta + a'_f cos 2theta."""
+    """Polar plots of C(theta) and F_bc(theta)/<F_bc> over the full circle.
+
+    The reduction histograms theta over [0, pi) (a contact's two ends, n and -n, are the
+    same contact), so the data are drawn at theta and theta + pi. Three curves each: the
+    paper's first-order form with the fabric-tensor coefficients of the reduction
+    ((1 + a_c sin 2theta + a'_c cos 2theta)/2pi and 1 + a_f sin 2theta + a'_f cos 2theta),
+    and weighted least-squares fits of the histogram to first order (2theta) and to second
+    order (2theta and 4theta, coefficients b, b'). A first-order series in 2theta has one
+    maximum and one minimum per half-turn, so it cannot follow data that bend away from that
+    shape (a shoulder, such as F_bc near 150 deg); the 4theta fit shows how much of the shape
+    the next order takes up (the fabric-tensor and first-order least-squares curves differ
+    only at second order in the anisotropies)."""
     fig, axes = plt.subplots(
-        1, 2, figsize=(10, 5), subplot_kw={"projection": "polar"}, constrained_layout=True
+        1, 2, figsize=(11, 6), subplot_kw={"projection": "polar"}, constrained_layout=True
     )
     th = np.asarray(data["theta"], float)
-    fine = np.linspace(0, 2 * np.pi, 361)
+    edges = data.get("theta_edges")
+    if edges is None:  # uniform bins from their centres
+        w = np.diff(th).mean() if th.size > 1 else 2 * np.pi
+        edges = np.concatenate([th - w / 2, th[-1:] + w / 2])
+    edges = np.asarray(edges, float)
+    half = edges[-1] <= np.pi + 1e-9
+    c_hist = np.asarray(data["C"], float)
+    counts = c_hist * np.diff(edges)  # proportional to the contacts per bin
+    fine = np.linspace(0, 2 * np.pi, 721)
     a_c, a_cp = _num(data.get("a_c")), _num(data.get("a_c_prime"))
     a_f, a_fp = _num(data.get("a_f")), _num(data.get("a_f_prime"))
     panels = [
         (
             axes[0],
-            np.asarray(data["C"], float),
+            c_hist,
             (1 + a_c * np.sin(2 * fine) + a_cp * np.cos(2 * fine)) / (2 * np.pi),
             r"(a) contact probability $C(\theta)$",
-            rf"fit: $a_c$ = {a_c:.3g}, $a'_c$ = {a_cp:.3g}",
+            rf"fabric tensor (paper): $a_c$ = {a_c:.3f}, $a'_c$ = {a_cp:.3f}",
+            np.ones_like(c_hist),
         ),
         (
             axes[1],
             np.asarray(data["Fbc"], float),
             1 + a_f * np.sin(2 * fine) + a_fp * np.cos(2 * fine),
             r"(b) collisional force $F_{bc}(\theta)/\langle F_{bc}\rangle$",
-            rf"fit: $a_f$ = {a_f:.3g}, $a'_f$ = {a_fp:.3g}",
+            rf"fabric tensors (paper): $a_f$ = {a_f:.3f}, $a'_f$ = {a_fp:.3f}",
+            counts,
         ),
     ]
-    for ax, y, fit, title, fitlabel in panels:
+    for ax, y, fit, title, fitlabel, weights in panels:
         # theta is clockwise from the flow axis: draw it clockwise
         ax.set_theta_direction(-1)
         ax.set_theta_zero_location("E")
         ok = np.isfinite(y)
+        th_all, y_all = (np.concatenate([th, th + np.pi]), np.tile(y, 2)) if half else (th, y)
+        ok_all = np.tile(ok, 2) if half else ok
         if ok.any():
-            ax.plot(th[ok], y[ok], "o", ms=4, color="C0", label="data")
+            ax.plot(th_all[ok_all], y_all[ok_all], "o", ms=3.5, color="C0", label="data")
         else:
             no_data(ax)
+        curves = [fit] if np.all(np.isfinite(fit)) else []
         if np.all(np.isfinite(fit)):
-            ax.plot(fine, fit, "-", color="C3", label=fitlabel)
+            ax.plot(fine, fit, "-", color="C3", lw=1.4, label=fitlabel)
+        c1 = fourier_fit(edges, y, weights, (2,))
+        c2 = fourier_fit(edges, y, weights, (2, 4))
+        if np.all(np.isfinite(c1)):
+            curves.append(_fourier_curve(c1, fine, (2,)))
+            ax.plot(fine, curves[-1], "--", color="0.3", lw=1.1,
+                    label=rf"fit $2\theta$: {c1[1]:.3f}, {c1[2]:.3f}")  # fmt: skip
+        if np.all(np.isfinite(c2)):
+            curves.append(_fourier_curve(c2, fine, (2, 4)))
+            ax.plot(fine, curves[-1], "-", color="C2", lw=1.4,
+                    label=rf"fit $2\theta+4\theta$: {c2[1]:.3f}, {c2[2]:.3f}; "
+                    rf"$b$ = {c2[3]:.3f}, $b'$ = {c2[4]:.3f}")  # fmt: skip
+        # radial axis from 0, 4 labelled rings, labels along the direction where the
+        # curves come closest to the centre (clear of the data)
+        tops = [np.nanmax(c) for c in curves] + ([np.nanmax(y_all[ok_all])] if ok.any() else [])
+        top = max(tops) if tops else 1.0
+        ax.set_ylim(0, 1.08 * top)
+        ax.tick_params(axis="y", labelsize=7)
+        if curves:
+            low = fine[np.argmin(np.nanmax(np.stack(curves), axis=0))] + np.radians(15)
+            ax.set_rlabel_position(np.degrees(low))
+            # radius of the curves and data within 15 deg of the labels: a ring label there
+            # would sit on them, so it is left blank (the ring is still drawn)
+            near_f = np.abs(np.angle(np.exp(1j * (fine - low)))) < np.radians(15)
+            near_d = np.abs(np.angle(np.exp(1j * (th_all - low)))) < np.radians(15)
+            here = [c[near_f] for c in curves] + [y_all[ok_all & near_d]]
+            here = np.concatenate(here)
+            ticks = matplotlib.ticker.MaxNLocator(4).tick_values(0, 1.08 * top)
+            ticks = ticks[(ticks > 0) & (ticks <= 1.08 * top)]
+            clear = [np.all(np.abs(here - t) > 0.1 * top) for t in ticks]
+            ax.set_yticks(ticks, [f"{t:g}" if c else "" for t, c in zip(ticks, clear, strict=True)])
         ax.set_title(title, fontsize=10)
-        ax.legend(fontsize=7, loc="lower left", bbox_to_anchor=(-0.1, -0.12))
+        ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.06))
     fig.suptitle(
         f"Angular distributions at e = {_num(data.get('e')):g}, nu = {_num(data.get('nu')):g}, "
         f"dt = {_num(data.get('dt')):g}  (theta clockwise from the flow direction; "
-        f"{data.get('source')}, {data.get('n_contacts')} contacts)",
+        f"{data.get('source')}, {data.get('n_contacts')} contacts)\n"
+        "fits: coefficients of sin 2theta, cos 2theta (and b, b' of sin 4theta, cos 4theta); "
+        "data at theta + 180 deg repeat theta",
         fontsize=9,
     )
     return fig
