@@ -10,3 +10,4 @@ rule all:
     default_target: True
     input:
         study_targets(),
+        XI_TARGETS,

@@ -68,6 +68,23 @@ figures:
   xi_estimator: corr
   xi_threshold: 1.25
 
+# The N series of issue 11 (workflow/rules/size.smk, docs/xi.md): off here, because N = 4000
+# near jamming alone would exceed this config's 60-minute budget on 2 cores. On in
+# config/converged.yaml (N = 1000, 4000 at four dense cells, 16000 at one) and, tiny, in
+# config/quick.yaml so that its rules are exercised.
+size_series:
+  enabled: false
+  n_grains: [1000, 4000]
+  cells:
+    - {e: 0.0, nu: 0.79}
+    - {e: 0.0, nu: 0.77}
+    - {e: 0.5, nu: 0.78}
+    - {e: 0.5, nu: 0.75}
+  extra: []
+  dt: 0.002
+  strain: 15.0
+  transient: 5.0
+
 resources:             # cluster requests only (profiles/slurm); no effect on results
   # wall time per grain and step [us] against nu, piecewise linear, from quick probes
   # (e = 0.92 at nu = 0.1, e = 0.5 up to 0.7, e = 0 above; 1 thread, this machine;

@@ -44,3 +44,14 @@ figures:
   polar_cell: {e: 0.0, nu: 0.79}
   xi_estimator: corr
   xi_threshold: 1.25
+
+# the N series (issue 11), tiny: two N at one dense cell, so its rules run in the quick study
+size_series:
+  enabled: true
+  n_grains: [200, 400]
+  cells:
+    - {e: 0.0, nu: 0.79}
+  extra: []
+  dt: 0.004
+  strain: 3.0
+  transient: 1.0

@@ -15,6 +15,8 @@ rule reduce_equilibrium:
         "results/equilibrium/nu={nu}/observables.json",
     log:
         "results/logs/reduce_equilibrium/nu={nu}.log",
+    benchmark:
+        "results/benchmarks/reduce_equilibrium/nu={nu}.tsv"
     conda:
         "../envs/granular.yaml"
     threads: 1
@@ -44,6 +46,8 @@ rule reduce:
         dist="results/cells/e={e}/nu={nu}/dt={dt}/observables.distributions.json",
     log:
         "results/logs/reduce/e={e}/nu={nu}/dt={dt}.log",
+    benchmark:
+        "results/benchmarks/reduce/e={e}/nu={nu}/dt={dt}.tsv"
     conda:
         "../envs/granular.yaml"
     threads: 1

@@ -28,6 +28,13 @@ def _size_runs():
 
 SIZE_RUNS = _size_runs() if SIZE_ON else []
 SIZE_DT = fmt(SIZE.get("dt", 0.002))
+SIZE_EXTRA = " ".join(
+    [
+        opt("--tol", SHEAR.get("tol")),
+        opt("--max-iter", SHEAR.get("max_iter")),
+        opt("--sample-every", SHEAR.get("sample_every")),
+    ]
+)
 
 
 def size_dir(n, e, nu):
@@ -195,7 +202,7 @@ rule size_simulate:
         poly=config["polydispersity"],
         strain=SIZE.get("strain"),
         transient=SIZE.get("transient"),
-        extra=SHEAR_EXTRA,
+        extra=SIZE_EXTRA,
         version=VERSION,
         src=SRC["simulate"],
     shell:

@@ -174,7 +174,53 @@ properties:
         description: xi/xi_el above which points are filled (the paper's 1.25)
         type: number
         default: 1.25
+      deflection_cells:
+        description: cells of the deflection figure, a dense and a moderate one (nearest grid cells)
+        type: array
+        items:
+          type: object
+          additionalProperties: false
+          required: [e, nu]
+          properties:
+            e: {type: number}
+            nu: {type: number}
+        default: [{e: 0.0, nu: 0.79}, {e: 0.5, nu: 0.7}]
     default: {}
+  size_series:
+    description: >
+      the N series of issue 11 (workflow/rules/size.smk, docs/xi.md): every N at every cell,
+      each with its own elastic equilibrium run at that N, under results/size/N={n}/
+    type: object
+    additionalProperties: false
+    properties:
+      enabled: {type: boolean, default: false}
+      n_grains:
+        type: array
+        items: {type: integer, minimum: 2}
+      cells:
+        type: array
+        items:
+          type: object
+          additionalProperties: false
+          required: [e, nu]
+          properties:
+            e: {$ref: "#/definitions/restitution"}
+            nu: {$ref: "#/definitions/packing"}
+      extra:
+        description: further single runs, e.g. N = 16000 at one cell (cluster config)
+        type: array
+        items:
+          type: object
+          additionalProperties: false
+          required: [n_grains, e, nu]
+          properties:
+            n_grains: {type: integer, minimum: 2}
+            e: {$ref: "#/definitions/restitution"}
+            nu: {$ref: "#/definitions/packing"}
+      dt: {$ref: "#/definitions/positive"}
+      strain: {$ref: "#/definitions/positive"}
+      transient: {$ref: "#/definitions/positive"}
+    default: {enabled: false}
   resources:
     description: cost model behind the cluster resource requests (no effect on results)
     type: object
