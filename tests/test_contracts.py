@@ -110,7 +110,11 @@ def test_series_block_maps_onto_the_series_schema():
     assert np.all(cols["dissipated"] == C.SF_DISS)
     assert np.all(cols["iterations"] == 100 + C.SI_ITER)
     # no two float columns of the table read the same block column
-    used = [int(cols[k][0]) for k in SERIES.names if k not in ("step", "strain", "converged", "near_capped")]
+    used = [
+        int(cols[k][0])
+        for k in SERIES.names
+        if k not in ("step", "strain", "converged", "near_capped")
+    ]
     used = [u for u in used if u < 100]
     assert len(used) == len(set(used)) == C.N_SF
     assert list(cols["step"]) == [7, 8, 9]
@@ -141,4 +145,5 @@ def test_figure_names_reach_the_cli():
     p = argparse.ArgumentParser()
     plot.add_arguments(p)
     action = next(a for a in p._actions if a.dest == "name")
-    assert tuple(action.choices) == C.FIGURES
+    # the study's figures (SPEC 7) and those of the xi study (issue 11), nothing else
+    assert tuple(action.choices) == C.FIGURES + C.XI_FIGURES

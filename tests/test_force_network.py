@@ -113,3 +113,58 @@ def test_real_L_sums_match_closed_forms_at_small_L(r, L):
     k = (r * (1 - (L + 1) * rl + L * rl * r) / (1 - r) ** 2).real
     assert geometric_sum(r, L) == pytest.approx(g, rel=1e-9, abs=1e-14)
     assert weighted_geometric_sum(r, L) == pytest.approx(k, rel=1e-7, abs=1e-12)
+
+
+# ---------------------------------------------------------------- one cell (collect) --------
+
+
+@pytest.mark.parametrize("x", [0.0, 0.3, 0.99, 1.0, 1.7, -0.4])
+@pytest.mark.parametrize("n", [0, 1, 2, 5, 11])
+def test_both_forms_equal_the_explicit_sums_at_integer_L(x, n):
+    ref = fn.explicit_geometric_sum(x, n)
+    assert fn.geometric_sum(x, n) == pytest.approx(ref, rel=1e-9, abs=1e-12)
+    for q in (x, 0.5 * x, x + 0.2, -0.3):
+        ref2 = fn.explicit_double_sum(x, q, n)
+        assert fn.double_sum(x, q, n) == pytest.approx(ref2, rel=1e-7, abs=1e-10)
+    # the linear form interpolates between explicit sums: exact at integer L
+    Phi, z = x, 2.0  # r = min(x, 1)
+    assert fn.rhs_p(Phi, z, n, "linear") == pytest.approx(
+        fn.explicit_geometric_sum(min(x, 1.0), n), rel=1e-12, abs=1e-12
+    )
+
+
+def test_rhs_of_cell_limits():
+    # a pair network (xi/xi_el = 1) has no excess force
+    assert fn.rhs_of_cell(3, 0.8, 0.4, 0.2, 0.1, 0.1, 0.0, 1.0) == (0.0, 0.0, 0.0)
+    # one link (L = 1): rhs_p = r, rhs_s = (a_f q + a_c (q + r)) / 2
+    z, Phi, Psi, a_c, a_f = 1.5, 0.8, 0.4, 0.2, 0.1
+    r, q = Phi * (z - 1), Psi * (z - 1)
+    for method in ("closed", "linear"):
+        p, s, xx = fn.rhs_of_cell(z, Phi, Psi, a_c, 0.0, a_f, 0.0, 2.0, method)
+        assert p == pytest.approx(r)
+        assert s == pytest.approx(0.5 * (a_f * q + a_c * (q + r)))
+        assert xx == pytest.approx(r)
+    # the energy constraint caps r at 1: rhs_p = L
+    assert fn.rhs_of_cell(5, 0.8, 0.0, 0, 0, 0, 0, 4.0)[0] == pytest.approx(3.0)
+    for missing in (math.nan, None):
+        assert all(math.isnan(v) for v in fn.rhs_of_cell(missing, 0.8, 0.4, 0, 0, 0, 0, 2.0))
+
+
+def test_collect_recomputes_the_rhs_reduce_would_write():
+    """A cell without rhs keys: collect's closed and linear rhs are the model's, also for a
+    negative q at non-integer L (where the closed form is the real continuation, not the
+    linear form: the two forms differ there)."""
+    import pandas as pd
+
+    from granular.study.collect import collapse_table
+
+    inputs = dict(z=2.2, Phi=0.7, Psi=-0.3, a_c=0.25, a_c_prime=0.04, a_f=0.12, a_f_prime=-0.02)
+    row = dict(e=0.5, nu=0.8, dt=1e-3, **inputs, xi_ratio_span=3.4, xi_ratio_chem=2.0)
+    col = collapse_table(pd.DataFrame([row]), "span").iloc[0]
+    args = [inputs[k] for k in ("z", "Phi", "Psi", "a_c", "a_c_prime", "a_f", "a_f_prime")]
+    for method, suffix in (("closed", ""), ("linear", "_lin")):
+        p, s, xx = fn.rhs_of_cell(*args, 3.4, method)
+        assert (col[f"rhs_p_span{suffix}"], col[f"rhs_s_span{suffix}"]) == (p, s)
+        assert col[f"rhs_xx_span{suffix}"] == xx
+    assert col["rhs_s_span"] != col["rhs_s_span_lin"]  # q = -0.36 < 0, L = 2.4
+    assert math.isnan(col["rhs_p_corr"])  # no xi_ratio_corr

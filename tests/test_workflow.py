@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import importlib.util
 import json
-import math
 import shutil
 import subprocess
 import sys
@@ -190,30 +189,7 @@ def test_snakefmt_check():
 # ---------------------------------------------------------------- collect ------------------
 
 
-@pytest.mark.parametrize("x", [0.0, 0.3, 0.99, 1.0, 1.7, -0.4])
-@pytest.mark.parametrize("n", [0, 1, 2, 5, 11])
-def test_closed_form_sums_equal_explicit_at_integer_L(x, n):
-    ref = gc.partial_sum(x, n)
-    assert gc.geometric_sum(x, n) == pytest.approx(ref, rel=1e-9, abs=1e-12)
-    assert gc.geometric_sum(x, n, "interp") == pytest.approx(ref, rel=1e-12, abs=1e-12)
-    for q in (x, 0.5 * x, x + 0.2):
-        ref2 = gc.partial_double_sum(q, x, n)
-        assert gc.double_sum(q, x, n) == pytest.approx(ref2, rel=1e-7, abs=1e-10)
-
-
-def test_network_rhs_limits():
-    # a pair network (xi/xi_el = 1) has no excess force
-    assert gc.network_rhs(3, 0.8, 0.4, 0.2, 0.1, 0.1, 0.0, 1.0) == (0.0, 0.0, 0.0)
-    # one link (L = 1): rhs_p = r, rhs_s = (a_f q + a_c (q + r)) / 2
-    z, Phi, Psi, a_c, a_f = 1.5, 0.8, 0.4, 0.2, 0.1
-    r, q = Phi * (z - 1), Psi * (z - 1)
-    p, s, xx = gc.network_rhs(z, Phi, Psi, a_c, 0.0, a_f, 0.0, 2.0)
-    assert p == pytest.approx(r)
-    assert s == pytest.approx(0.5 * (a_f * q + a_c * (q + r)))
-    assert xx == pytest.approx(r)
-    # the energy constraint caps r at 1
-    assert gc.network_rhs(5, 0.8, 0.0, 0, 0, 0, 0, 4.0)[0] == pytest.approx(3.0)
-    assert all(math.isnan(v) for v in gc.network_rhs(math.nan, 0.8, 0.4, 0, 0, 0, 0, 2.0))
+# the force-network model's sums and rhs: tests/test_force_network.py
 
 
 def test_collect_tables(tmp_path):
@@ -224,7 +200,7 @@ def test_collect_tables(tmp_path):
     assert obs["path"].str.contains("e=").all()
     col = gc.collapse_table(obs, "chem")
     for part in ("p", "s", "xx"):
-        for c in (f"lhs_{part}", f"lhs_{part}_err", f"rhs_{part}_chem", f"rhs_{part}_corr_interp"):
+        for c in (f"lhs_{part}", f"lhs_{part}_err", f"rhs_{part}_chem", f"rhs_{part}_corr_lin"):
             assert c in col.columns
     assert (col["xi_estimator"] == "chem").all()
     # xi_ratio_corr is null in the dilute synthetic cells: NaN rhs, not an exception

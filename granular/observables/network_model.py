@@ -18,6 +18,18 @@ real power at non-integer L; we use the real part of the analytic continuation
 ``method="linear"`` interpolates linearly between the explicit partial sums at floor(L) and
 floor(L) + 1 (the alternative SPEC 6 asks for). ``L <= 0`` gives 0 (networks of two grains).
 The ``explicit_*`` functions are the plain integer sums, for tests.
+
+Why the continuation and not a switch to the linear form for negative bases (what a second
+copy of the model in ``study.collect`` once did): the closed form stays one function, smooth
+in L (the linear form has kinks at integer L), and "closed" and "linear" stay two different
+forms for every base, as the comparison of the two needs (SPEC 6: the collapse is not an
+artefact of the choice); with one implementation, the rhs that collect recomputes for a cell
+equal those reduce wrote.
+
+This module is the only implementation of the model: ``observables.reduce`` evaluates it on
+the per-step means (errors by the delta method), ``study.collect`` on the reduced keys of a
+cell (:func:`rhs_of_cell`) where a reduction did not write them. ``method`` is one of the keys
+of ``granular.contracts.RHS_FORMS``; its value is the suffix of the output keys.
 """
 
 from __future__ import annotations
@@ -174,3 +186,17 @@ def rhs_all(Phi, Psi, z, a_c, a_c_prime, a_f, a_f_prime, L, method="closed") -> 
             rhs_xx(Phi, Psi, z, a_c_prime, a_f_prime, L, method),
         ]
     )
+
+
+def rhs_of_cell(z, Phi, Psi, a_c, a_c_prime, a_f, a_f_prime, xi_ratio, method="closed"):
+    """``(rhs_p, rhs_s, rhs_xx)`` of one cell from its SPEC 8 keys, ``L = xi_ratio - 1``.
+
+    The arguments are in the order of ``granular.contracts.MODEL_INPUTS`` followed by the
+    cell's ``xi_ratio_<estimator>``; all dimensionless. NaN (all three) if any input is
+    missing (None) or not finite. Same model as :func:`rhs_all`.
+    """
+    vals = (z, Phi, Psi, a_c, a_c_prime, a_f, a_f_prime, xi_ratio)
+    if not all(v is not None and math.isfinite(float(v)) for v in vals):
+        return (math.nan, math.nan, math.nan)
+    out = rhs_all(Phi, Psi, z, a_c, a_c_prime, a_f, a_f_prime, float(xi_ratio) - 1.0, method)
+    return tuple(float(v) for v in out)

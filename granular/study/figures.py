@@ -680,7 +680,7 @@ def fig_collapse_estimators(col_df):
             ax = axes[i, j]
             lhs, lhs_err = col(col_df, f"lhs_{part}"), col(col_df, f"lhs_{part}_err")
             shown = hidden = 0
-            for suffix, filled in (("", True), ("_interp", False)):
+            for suffix, filled in (("", True), ("_lin", False)):
                 key = f"rhs_{part}_{est}{suffix}"
                 s, h = _loglog_panel(
                     ax, lhs, lhs_err, col(col_df, key), col(col_df, f"{key}_err"),
