@@ -206,6 +206,7 @@ def write_csv(df: pd.DataFrame, path) -> None:
 
 # ---------------------------------------------------------------- collapse statistics -----
 
+
 def _column(df: pd.DataFrame, name: str) -> np.ndarray:
     """A column as floats (NaN where not numeric; all NaN when the column is absent)."""
     if name not in df:
@@ -283,7 +284,10 @@ def size_table(obs: pd.DataFrame) -> pd.DataFrame:
     out = []
     if len(obs) == 0:
         return pd.DataFrame(out, columns=cols)
-    for (e, nu), g in obs.groupby(["e", "nu"], sort=True):
+    # cells are grouped by e and nu rounded to 3 decimals: nu is each run's actual packing
+    # fraction, which differs between N in the last digits
+    key = obs.assign(_e=obs["e"].astype(float).round(3), _nu=obs["nu"].astype(float).round(3))
+    for (e, nu), g in key.groupby(["_e", "_nu"], sort=True):
         g = g.sort_values("n_grains")
         verdict: dict = {}
         if g["n_grains"].nunique() >= 2:

@@ -788,7 +788,7 @@ def fig_xi_vs_n(size_df):
     axes[0, 0].set_ylabel(r"$\xi/\xi_{el}$")
     axes[1, 0].set_ylabel(r"lhs$_p = (p^s - p^{bc})/p^{bc}$")
     fig.suptitle(
-        "N-dependence of the force-network size estimators; box-limited: changes with N "
+        "N-dependence of the force-network size estimators\nbox-limited: changes with N "
         "(> 3 sigma and > 20 %) while lhs_p does not",
         fontsize=9,
     )
