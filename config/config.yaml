@@ -63,8 +63,9 @@ figures:
   polar_cell: {e: 0.0, nu: 0.79}
   # the force-network size estimator of the headline collapse and of the filled points,
   # chosen before looking at the data, the same as the reduction's `xi_headline`: `corr`,
-  # the grain-force correlation length over the elastic run's, the paper's definition;
-  # `collapse_estimators` shows all three (span, chem, corr)
+  # xi/xi_el = 1 + ell with ell the decay length of the grain-force correlation (docs/xi.md,
+  # fixed before the rerun; the paper's kind of definition); `collapse_estimators` shows all
+  # three (span, chem, corr) and collapse_stats.csv their statistics
   xi_estimator: corr
   xi_threshold: 1.25
 
