@@ -152,12 +152,16 @@ class TableWriter:
         self.rows = 0
 
     def __enter__(self):
-        self._writer = pq.ParquetWriter(
-            self._tmp,
-            self.schema,
-            compression="zstd",
-            use_dictionary=_DICT_COLUMNS[self.table] or False,
-        )
+        try:
+            self._writer = pq.ParquetWriter(
+                self._tmp,
+                self.schema,
+                compression="zstd",
+                use_dictionary=_DICT_COLUMNS[self.table] or False,
+            )
+        except BaseException:  # e.g. a full disk: no .part left behind
+            self._discard()
+            raise
         return self
 
     def append(self, columns: dict) -> None:
@@ -180,16 +184,30 @@ class TableWriter:
         self.rows += self._nbuf
         self._buf, self._nbuf = [], 0
 
+    def _discard(self) -> None:
+        """Close and remove the ``.part`` file, whatever fails on the way (a full disk)."""
+        try:
+            if self._writer is not None:
+                self._writer.close()
+        except Exception:  # noqa: S110 - the original error is the one to report
+            pass
+        finally:
+            try:
+                self._tmp.unlink(missing_ok=True)
+            except OSError:
+                pass
+
     def __exit__(self, exc_type, exc, tb):
         if exc_type is None:
-            self.flush()
-            self._writer.close()
-            os.replace(self._tmp, self.path)
-        else:
             try:
+                self.flush()
                 self._writer.close()
-            finally:
-                self._tmp.unlink(missing_ok=True)
+                os.replace(self._tmp, self.path)
+            except BaseException:
+                self._discard()
+                raise
+        else:
+            self._discard()
         return False
 
 

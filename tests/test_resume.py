@@ -50,6 +50,11 @@ def test_sigkill_then_resume_equals_uninterrupted(tmp_path):
     assert "resuming at step" in r.stderr
     run = json.loads((out / "run.json").read_text())
     assert run["resumed_from_step"] > 0
+    # --checkpoint-every 1 over 30 strain units at shear rate 1: 30 segments (the default of
+    # 5 would give 6), and the kill came after the first checkpoint
+    ref_run = json.loads((ref / "run.json").read_text())
+    assert ref_run["checkpoints"] == 30 and run["checkpoints"] == 30
+    assert run["resumed_from_step"] % 1000 == 0
     a, b = _tables(ref), _tables(out)
     for name in a:
         assert a[name].equals(b[name]), name  # bit for bit, column by column

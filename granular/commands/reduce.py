@@ -11,9 +11,11 @@ equilibrium run at the same nu (reduce it first): it gives chi(nu) and xi_el.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -50,17 +52,35 @@ def _jsonable(v):
     return v
 
 
+def _unlink_quietly(path: Path) -> None:
+    """Remove a temporary file; on a read-only filesystem even that fails (ignored)."""
+    with contextlib.suppress(OSError):
+        path.unlink(missing_ok=True)
+
+
 def write_json_atomic(path, data) -> None:
     """Write ``data`` as JSON to ``path`` through a temporary file and os.replace."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    write_json_files({Path(path): data})
+
+
+def write_json_files(files: dict) -> None:
+    """Write several JSON files all or none: each to a temporary file first, then all are
+    renamed into place. On failure (UserError, one line) no temporary file is left."""
+    tmps = {}
     try:
-        tmp.write_text(json.dumps(_jsonable(data), indent=1, allow_nan=False) + "\n")
-        os.replace(tmp, path)
+        for path, data in files.items():
+            path = Path(path)
+            tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+            tmps[path] = tmp
+            tmp.write_text(json.dumps(_jsonable(data), indent=1, allow_nan=False) + "\n")
+        for path, tmp in tmps.items():
+            os.replace(tmp, path)
     except OSError as exc:
-        tmp.unlink(missing_ok=True)
+        for tmp in tmps.values():
+            _unlink_quietly(tmp)
+        bad = exc.filename or next(iter(files))
         raise UserError(
-            f"cannot write {str(path)!r} ({exc.strerror or type(exc).__name__})"
+            f"cannot write {str(bad)!r} ({exc.strerror or type(exc).__name__})"
         ) from None
 
 
@@ -76,10 +96,22 @@ def distributions_path(out) -> Path:
 def main(args) -> int:
     from granular.observables.reduce import reduce_cell  # numba kernels compile on first use only
 
-    out = Path(args.out) if args.out else Path(args.dir) / "observables.json"
+    cell = Path(args.dir)
+    if not cell.is_dir():
+        raise UserError(f"cell directory {str(cell)!r} does not exist")
+    out = Path(args.out) if args.out else cell / "observables.json"
+    if out.is_dir():
+        raise UserError(
+            f"--out {str(out)!r} is a directory; valid: a file path such as "
+            f"{str(out / 'observables.json')!r}"
+        )
     if not out.parent.is_dir():
-        raise UserError(f"output directory {str(out.parent)!r} does not exist")
+        raise UserError(f"the directory of --out {str(out)!r} does not exist")
+    if not os.access(out.parent, os.W_OK):  # before the work (also: a read-only filesystem)
+        raise UserError(f"cannot write {str(out)!r} (its directory is read-only)")
     obs, dists = reduce_cell(args.dir, args.equilibrium)
-    write_json_atomic(distributions_path(out), dists)
-    write_json_atomic(out, obs)
+    write_json_files({distributions_path(out): dists, out: obs})
+    # the warnings observables.json records, one line each on stderr too
+    for w in filter(None, str(obs.get("warnings") or "").split("; ")):
+        print(f"granular reduce: warning: {w}", file=sys.stderr)
     return 0

@@ -51,7 +51,7 @@ from granular.lees_edwards import offset_array, streaming_velocity_array
 from granular.observables import fabric, kinetic_theory, network, stats, stress
 from granular.observables import force_correlation as forces
 from granular.observables import network_model as force_network
-from granular.tables import iter_batches, open_table, table_params
+from granular.tables import iter_batches, open_table, table_params, table_run_id
 
 # the series, contacts and grains columns reduce reads (a subset of granular.tables' schemas)
 SERIES_COLUMNS = [
@@ -98,10 +98,20 @@ def read_run(directory) -> dict:
 
 
 def _open_tables(directory, run) -> dict:
+    """The three tables, each checked to belong to the run of ``run.json``: the same run
+    identity (``run_id``, granular.tables) and box. A run from before run identities (no
+    ``run_id`` in run.json nor in any table) is checked by its box only."""
     out = {}
+    rid = run.get("run_id")
     for name in ("series", "contacts", "grains"):
         path = Path(directory) / f"{name}.parquet"
         pf = open_table(path, name)
+        tid = table_run_id(pf)
+        if tid != rid:
+            raise UserError(
+                f"{str(path)!r} belongs to another run (run_id {tid} != run.json run_id "
+                f"{rid}); valid: the tables written by the run of run.json"
+            )
         meta = table_params(pf)
         box = meta.get("box")
         if box is not None and not math.isclose(float(box), float(run["box"]), rel_tol=1e-9):
@@ -122,22 +132,52 @@ def _batches(pf, columns, path):
         raise UserError(f"{str(path)!r} could not be read ({type(exc).__name__})") from None
 
 
-def read_series(pf, path, first_step: int) -> dict[str, np.ndarray]:
-    """Steady-state rows (``step >= first_step``) of the needed series columns."""
+def read_series(
+    pf, path, first_step: int, n_steps: int | None = None, start_step: int = 0
+) -> dict[str, np.ndarray]:
+    """Steady-state rows (``step >= first_step``) of the needed series columns.
+
+    The series must hold one row per step: steps ``start_step .. n_steps - 1`` in order with
+    none missing (``n_steps`` from run.json; unchecked when None; ``start_step`` > 0 for a
+    ``--continue`` run, run.json ``continued_from.step``), and finite values in the rows
+    used. Otherwise a UserError names the first bad step or value.
+    """
     parts: dict[str, list] = {c: [] for c in SERIES_COLUMNS}
-    last = -1
+    expect = start_step  # the next step of a contiguous series
     for b in _batches(pf, SERIES_COLUMNS, path):
         s = b["step"]
-        if s.size and (s[0] < last or np.any(np.diff(s) < 0)):
-            raise UserError(f"{str(path)!r} is not in step order")
-        if s.size:
-            last = s[-1]
+        if s.size == 0:
+            continue
+        want = np.arange(expect, expect + s.size)
+        if not np.array_equal(s, want):
+            k = int(np.flatnonzero(s != want)[0])
+            prev = f"step {int(s[k - 1])}" if k else ("the start" if expect == start_step
+                                                      else f"step {expect - 1}")  # fmt: skip
+            raise UserError(
+                f"{str(path)!r} is not a contiguous series: step {int(s[k])} follows {prev} "
+                f"(valid: every step {start_step} .. {'N' if n_steps is None else n_steps}-1 "
+                "once, in order)"
+            )
+        expect += s.size
         keep = s >= first_step
         for c in SERIES_COLUMNS:
             parts[c].append(np.asarray(b[c])[keep])
+    if n_steps is not None and expect != int(n_steps):
+        raise UserError(
+            f"{str(path)!r} has {expect - start_step} steps; run.json says "
+            f"{int(n_steps) - start_step} (a truncated or "
+            "foreign series)"
+        )
     out = {c: (np.concatenate(v) if v else np.zeros(0)) for c, v in parts.items()}
     if out["step"].size == 0:
         raise UserError(f"{str(path)!r} has no steps at or after transient_steps = {first_step}")
+    for c, v in out.items():
+        if v.dtype.kind == "f" and not np.all(np.isfinite(v)):
+            k = int(np.flatnonzero(~np.isfinite(v))[0])
+            raise UserError(
+                f"{str(path)!r} has {c} = {v[k]} at step {int(out['step'][k])}; valid: finite "
+                "values (a damaged table, or a run that blew up)"
+            )
     return out
 
 
@@ -722,7 +762,8 @@ def reduce_cell(directory, equilibrium=None) -> tuple[dict, dict]:
     tables = _open_tables(directory, run)
     paths = {k: directory / f"{k}.parquet" for k in tables}
     first = int(run["transient_steps"])
-    series = read_series(tables["series"], paths["series"], first)
+    start = int((run.get("continued_from") or {}).get("step", 0))  # > 0: a --continue run
+    series = read_series(tables["series"], paths["series"], first, run["steps"], start)
     warnings: list[str] = []
     if (
         eq is not None

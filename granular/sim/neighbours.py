@@ -32,6 +32,11 @@ def build_pairs(x, y, L, delta, rc):
     cutoff ``rc`` (< L/2). Returns ``(pi, pj)`` int32 arrays (P,), sorted by (i, j).
     """
     n = x.shape[0]
+    # a NaN or escaped position (a blown-up state) would index the cells out of bounds (a
+    # segfault): return no pairs instead; sim.run then stops the run after the chunk
+    for i in range(n):
+        if not (0.0 <= x[i] <= L and 0.0 <= y[i] <= L):  # False for NaN too
+            return np.empty(0, dtype=np.int32), np.empty(0, dtype=np.int32)
     rc2 = rc * rc
     cap = 16 * n + 16
     pi = np.empty(cap, dtype=np.int32)

@@ -325,7 +325,7 @@ def load_scene(path: str, skin: float = 0.2) -> dict:
         bad = np.flatnonzero(~np.isfinite(a))
         if bad.size:
             raise UserError(
-                f"scene grains.{key}[{bad[0]}] = {a[bad[0]]!r} is out of range; valid range "
+                f"scene grains.{key}[{bad[0]}] = {float(a[bad[0]])!r} is out of range; valid range "
                 "is (-inf, inf) (finite numbers)"
             )
     if n < 2:

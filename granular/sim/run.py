@@ -291,7 +291,10 @@ def _make_out_dir(out: Path) -> None:
 # ------------------------------------------------------------------ budget (issue 13 item 6)
 
 CONTACTS_PER_GRAIN = 2.5  # sampled contact rows per grain: z/2 <= 2 for rigid frictionless disks
-BYTES_PER_GRAIN = 2048  # engine, pair and candidate lists, packing (measured ~1 kB, x2 margin)
+# engine, pair and candidate lists, packing: measured 0.75 kB per grain (max RSS of N = 2000
+# and 20000 at nu = 0.7 differ by 13.5 MB), with a margin; BASE_BYTES: the imports (0.3 GB)
+BYTES_PER_GRAIN = 2048
+BASE_BYTES = 3e8
 
 
 def _row_bytes(table: str) -> int:
@@ -319,7 +322,8 @@ def estimate_budget(p: RunParams, n: int, nsteps: int, t_steps: int, stride: int
     out = sum(r * _row_bytes(t) for t, r in rows.items())
     # writers buffer up to 2^20 rows per table before a row group is written
     buffers = sum(min(r, 1 << 20) * _row_bytes(t) for t, r in rows.items())
-    return {"steps": nsteps, "output_bytes": out, "memory_bytes": n * BYTES_PER_GRAIN + buffers}
+    memory = BASE_BYTES + n * BYTES_PER_GRAIN + buffers
+    return {"steps": nsteps, "output_bytes": out, "memory_bytes": memory}
 
 
 def _check_budget(p: RunParams, est: dict, out: Path, log) -> list[str]:
@@ -402,18 +406,21 @@ def _prepare(p: RunParams, out: Path, log, engine_options) -> dict:
     """Validate, build the initial state and the engine, check the displacement bound and
     the budget. Touches no file. Returns the run's context (``ctx``)."""
     p.validate()
-    st = initial_state(p)
-    n = st["x"].shape[0]
-    L = st["L"]
-    gd = st["shear_rate"]
-    if p.scene is not None:
-        p.shear_rate = gd
+    st = initial_state(p) if p.scene is not None else None
+    if st is not None:
+        p.shear_rate = st["shear_rate"]
         p.validate_steps()  # the scene's shear rate sets the run's length
-    d = st["d"]
     nsteps = p.n_steps()
     t_steps = p.transient_steps() if p.mode != "scene" else 0
     stride = p.sample_stride()
-    warnings = []
+    n = st["x"].shape[0] if st is not None else int(p.n_grains)
+    # the budget before the packing: a huge N must be refused before it is allocated
+    warnings = _check_budget(p, estimate_budget(p, n, nsteps, t_steps, stride), out, log)
+    if st is None:
+        st = initial_state(p)
+    L = st["L"]
+    gd = st["shear_rate"]
+    d = st["d"]
     cmax, reach = _step_reach(st, L, gd, d.max(), p.dt)
     if reach > p.skin:
         raise UserError(_reach_message(p, cmax, reach, gd, d.max()))
@@ -424,7 +431,6 @@ def _prepare(p: RunParams, out: Path, log, engine_options) -> dict:
             f"(more than {MAX_STEP_DISPLACEMENT:g} d): expect O(dt) errors"
         )
         print(f"granular simulate: warning: {warnings[-1]}", file=log)
-    warnings += _check_budget(p, estimate_budget(p, n, nsteps, t_steps, stride), out, log)
     numba.set_num_threads(int(p.threads))
     opts = dict(engine_options or {})
     eng = Engine(st["x"], st["y"], st["vx"], st["vy"], d, L, gd, p.dt, p.e, tol=p.tol,
