@@ -672,9 +672,14 @@ def fig_collapse_estimators(col_df):
     """The collapse under each xi estimator (columns) for each relation (rows); closed-form
     real-L sums filled circles, linear interpolation between integer partial sums open
     squares."""
+    from granular.study.collect import collapse_stats  # the statistics of collapse_stats.csv
+
     fig, axes = plt.subplots(3, 3, figsize=(13, 12), constrained_layout=True)
     e = col(col_df, "e")
     colours = e_colours(sorted(set(e[np.isfinite(e)])))
+    names = col_df["xi_estimator"].dropna() if "xi_estimator" in col_df else []
+    headline = str(names.iloc[0]) if len(names) else None
+    stats = collapse_stats(col_df, headline)
     for i, (part, lab) in enumerate(_PARTS):
         for j, est in enumerate(ESTIMATORS):
             ax = axes[i, j]
@@ -688,8 +693,16 @@ def fig_collapse_estimators(col_df):
                 )  # fmt: skip
                 shown, hidden = shown + s, max(hidden, h)
             _finish_loglog(ax, shown, hidden, f"rhs ({est})", "lhs " + lab)
+            st = stats[(stats.estimator == est) & (stats.part == part)].iloc[0]
+            if st.cells_shown:
+                ax.text(
+                    0.98, 0.10,
+                    f"{st.cells_shown} shown, {100 * st.fraction_within_x2:.0f}% within x2,\n"
+                    f"{st.decades_lhs:.1f} decades, median |log10| {st.median_abs_log10:.2f}",
+                    transform=ax.transAxes, ha="right", va="bottom", fontsize=7,
+                )  # fmt: skip
             if i == 0:
-                ax.set_title(f"estimator '{est}'")
+                ax.set_title(f"estimator '{est}'" + (" (headline)" if est == headline else ""))
             if shown and i == 0 and j == 0:
                 ax.legend(fontsize=7, loc="upper left")
     fig.suptitle(
