@@ -147,3 +147,28 @@ def test_solve_matches_an_exact_lcp_solve(dense_state):
     print(f"complementarity: engine {f[SF_COMP]:.3g}, recomputed {r:.3g}; "
           f"max |dP| / max P = {np.abs(P_eng - P_ref).max() / P_ref.max():.3g}")  # fmt: skip
     assert f[SF_COMP] < 1e-8 and abs(f[SF_COMP] - r) < 1e-12
+
+
+def test_simulate_records_the_complementarity_residual(tmp_path):
+    """`granular simulate` writes the per-step complementarity residual and near-pair
+    rounds to series.parquet and their summaries to run.json (issue 10 item 1)."""
+    import json
+    import subprocess
+    import sys
+
+    import pyarrow.parquet as pq
+
+    out = tmp_path / "cell"
+    cmd = [sys.executable, "-m", "granular", "simulate", "--e", "0", "--nu", "0.8", "--dt",
+           "1e-3", "--n-grains", "100", "--strain", "0.3", "--transient", "0.1", "--out",
+           str(out)]  # fmt: skip
+    subprocess.run(cmd, check=True, capture_output=True)
+    s = pq.read_table(out / "series.parquet").to_pandas()
+    solver = json.loads((out / "run.json").read_text())["solver"]
+    comp = s["complementarity"].to_numpy()
+    assert np.all(np.isfinite(comp)) and np.all(comp >= 0) and comp.max() > 0
+    assert s["near_rounds"].max() >= 1  # dense: near pairs join the problem
+    assert solver["complementarity_max"] == comp.max()
+    assert np.isclose(solver["complementarity_mean"], comp.mean(), rtol=1e-12)
+    assert solver["near_capped_steps"] == int(s["near_capped"].sum())
+    assert np.isclose(solver["near_rounds_mean"], s["near_rounds"].mean(), rtol=1e-12)

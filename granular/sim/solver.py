@@ -515,6 +515,8 @@ def solve_step(C, nc, nn, vx, vy, inv_m, pairP, shear_rate, L, dt, tol, max_iter
             break
         if rounds == ROUND_CAP:
             capped = True
+            if pending:  # the last clusters swept were left short of tol
+                ok = False
             break
         rounds += 1
         m = _clusters(C, nc, by_cluster, True)
