@@ -79,3 +79,52 @@ def test_polar_draws_the_full_circle_and_clear_labels():
             if lab.get_text():
                 assert np.all(np.abs(near - tick) > 0.1 * rmax)
     gf.plt.close(fig)
+
+
+def _no_overlap(boxes, vertical=False):
+    """No two boxes overlap along x (or, with ``vertical``, along y), 0.5 px slack."""
+    lo, hi = ("y0", "y1") if vertical else ("x0", "x1")
+    boxes = sorted((b for b in boxes if b.width > 0), key=lambda b: getattr(b, lo))
+    return all(getattr(a, hi) <= getattr(b, lo) + 0.5 for a, b in zip(boxes, boxes[1:]))  # noqa: B905
+
+
+def test_speed_vs_error_tick_labels_do_not_overlap():
+    import pandas as pd
+
+    # wall times within a few per cent of each other: no power of ten in view on x
+    sve = pd.DataFrame({"e": 0.0, "nu": 0.7, "dt": [0.004, 0.002, 0.004, 0.002],
+                        "tol": [1e-4, 1e-4, 1e-3, 1e-3],
+                        "wall_per_strain": [0.184, 0.189, 0.185, 0.186]})  # fmt: skip
+    for key in ("p_s", "s_s", "z"):
+        sve[f"err_{key}"] = [0.25, 0.0, 0.07, 0.1]
+        sve[f"err_{key}_err"] = 0.01
+    fig = gf.fig_speed_vs_error(sve)
+    fig.canvas.draw()
+    r = fig.canvas.get_renderer()
+    for ax in fig.axes:
+        for axis in (ax.xaxis, ax.yaxis):
+            labels = [t for t in axis.get_ticklabels(which="both") if t.get_text()]
+            assert len(labels) >= 2
+            boxes = [t.get_window_extent(r) for t in labels]
+            assert _no_overlap(boxes, vertical=axis is ax.yaxis)
+    gf.plt.close(fig)
+
+
+def test_network_legends_leave_the_panels_free():
+    import pandas as pd
+
+    rows = [dict(e=e, nu=nu, dt=dt, z=1 + nu + dt, z_err=0.01, Phi=1.0, Phi_err=0.1, Psi=0.5,
+                 Psi_err=0.1) for e in (0.0, 0.75) for nu in (0.3, 0.7, 0.79)
+            for dt in (0.004, 0.002, 0.001)]  # fmt: skip
+    fig = gf.fig_network(pd.DataFrame(rows))
+    fig.canvas.draw()
+    r = fig.canvas.get_renderer()
+    assert len(fig.axes) == 3  # no inset
+    for ax in fig.axes:
+        leg = ax.get_legend()
+        assert leg is not None
+        assert leg.get_window_extent(r).y1 < ax.get_window_extent(r).y0  # below the panel
+    # panel (b): z(dt) - z(finest) = dt - 0.001 here, for both coarser dt of every cell
+    ys = np.concatenate([c.lines[0].get_ydata() for c in fig.axes[1].containers])
+    assert np.allclose(np.sort(ys), [0.001] * 6 + [0.003] * 6)
+    gf.plt.close(fig)

@@ -7,8 +7,8 @@ finite data says so instead of failing, so the coarse quick configuration draws 
 Conventions (SPEC 4): stresses in units of m gamma_dot^2 (gamma_dot = 1), p = (Sigma_11 +
 Sigma_22)/2, s = -Sigma_12 > 0, theta measured clockwise from the flow axis (so contacts
 gather near theta = +45 deg and a_c > 0). Where a cell was run at several dt, the stress,
-anisotropy and network figures show the finest dt; the network figure's inset shows z
-against dt.
+anisotropy and network figures show the finest dt; the network figure's panel (b) shows z
+at the coarser dt against z at the finest.
 """
 
 from __future__ import annotations
@@ -520,13 +520,15 @@ def fig_anisotropy(obs):
 
 
 def fig_network(obs):
-    """(a) z against nu with an inset of z against dt; (b) Phi and Psi against nu with the
-    paper's Phi = 0.83 line."""
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.6), constrained_layout=True)
+    """(a) z against nu (finest dt); (b) z(dt) - z(finest dt) against nu for the coarser time
+    steps of each cell (markers by dt / finest dt), which tests that z does not depend on the
+    time step; (c) Phi and Psi against nu with the paper's Phi = 0.83 line. Legends sit below
+    the panels, so no point is hidden."""
+    fig, axes = plt.subplots(1, 3, figsize=(15, 5), constrained_layout=True)
     df = finest_dt(obs)
     es = sorted(set(col(df, "e")[np.isfinite(col(df, "e"))]), reverse=True)
     colours = e_colours(es)
-    drew = [False, False]
+    drew = [False, False, False]
     for e in es:
         sub = df[np.isclose(col(df, "e"), e)].sort_values("nu")
         nu = col(sub, "nu")
@@ -534,45 +536,54 @@ def fig_network(obs):
         drew[0] |= _errorbar(
             axes[0], nu, col(sub, "z"), col(sub, "z_err"), ones, colours[e], "o", f"e = {e:g}"
         )
-        drew[1] |= _errorbar(
-            axes[1], nu, col(sub, "Phi"), col(sub, "Phi_err"), ones, colours[e], "o", f"e = {e:g}"
+        drew[2] |= _errorbar(
+            axes[2], nu, col(sub, "Phi"), col(sub, "Phi_err"), ones, colours[e], "o", f"e = {e:g}"
         )
-        drew[1] |= _errorbar(
-            axes[1], nu, col(sub, "Psi"), col(sub, "Psi_err"), ~ones, colours[e], "s", None
+        drew[2] |= _errorbar(
+            axes[2], nu, col(sub, "Psi"), col(sub, "Psi_err"), ~ones, colours[e], "s", None
         )
+    # (b): every coarser dt of a cell against the cell's finest dt (independent runs)
+    ratio_markers = {}
+    rows = []
+    if len(obs) and "dt" in obs.columns:
+        for (e, nu), sub in obs.groupby(["e", "nu"]):
+            dt, z, ze = col(sub, "dt"), col(sub, "z"), col(sub, "z_err")
+            ok = np.isfinite(dt) & np.isfinite(z)
+            if ok.sum() < 2:
+                continue
+            k0 = np.flatnonzero(ok)[np.argmin(dt[ok])]
+            for k in np.flatnonzero(ok):
+                if k != k0:
+                    err = np.hypot(np.nan_to_num(ze[k]), np.nan_to_num(ze[k0]))
+                    rows.append((e, nu, round(dt[k] / dt[k0], 2), z[k] - z[k0], err))
+    markers = iter("^vDPX*")
+    for ratio in sorted({r[2] for r in rows}):
+        ratio_markers[ratio] = next(markers, "o")
+    for e in es:
+        for ratio, marker in ratio_markers.items():
+            pts = np.array([r[1:] for r in rows if np.isclose(r[0], e) and r[2] == ratio])
+            if len(pts):
+                pts = pts[np.argsort(pts[:, 0])]
+                axes[1].errorbar(pts[:, 0], pts[:, 2], yerr=pts[:, 3], color=colours[e],
+                                 marker=marker, ms=5, lw=0.8, ls="-", capsize=2,
+                                 label=f"e = {e:g}, dt = {ratio:g} x finest")  # fmt: skip
+                drew[1] = True
+    axes[1].axhline(0, color="0.5", lw=0.8)
     axes[0].set_ylabel(r"coordination $z$ of long-lived contacts  [-]")
-    axes[1].set_ylabel(r"$\Phi = 2\langle\cos x\rangle$ (circles),  $\Psi$ (open squares)  [-]")
-    axes[1].axhline(PHI_PAPER, color="k", ls="--", lw=0.8, label=r"paper: $\Phi = 0.83$")
+    axes[1].set_ylabel(r"$z(dt) - z(\mathrm{finest}\ dt)$  [-]")
+    axes[2].set_ylabel(r"$\Phi = 2\langle\cos x\rangle$ (circles),  $\Psi$ (open squares)  [-]")
+    axes[2].axhline(PHI_PAPER, color="k", ls="--", lw=0.8, label=r"paper: $\Phi = 0.83$")
+    titles = ("(a) coordination, finest dt", "(b) time-step dependence of z",
+              r"(c) deflection-angle moments, finest dt")  # fmt: skip
     for k, ax in enumerate(axes):
         ax.set_xlabel(r"packing fraction $\nu$")
+        ax.set_title(titles[k], fontsize=10)
         if not drew[k]:
-            no_data(ax)
-        if ax.get_legend_handles_labels()[0]:
-            ax.legend(fontsize=7, loc="upper left")
-    # inset: z against dt for every (e, nu) with several dt
-    ins = axes[0].inset_axes([0.58, 0.1, 0.38, 0.36])
-    n = 0
-    if len(obs):
-        for (e, _nu), sub in obs.groupby(["e", "nu"]):
-            sub = sub.sort_values("dt")
-            if len(sub) < 2 or not np.isfinite(col(sub, "z")).any():
-                continue
-            n += 1
-            ins.errorbar(
-                col(sub, "dt"),
-                col(sub, "z"),
-                yerr=np.nan_to_num(col(sub, "z_err")),
-                color=colours.get(e, "0.5"),
-                marker=".",
-                lw=0.7,
-            )
-    ins.set_xscale("log")
-    ins.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
-    ins.set_xlabel(r"$dt$  [$1/\dot\gamma$]", fontsize=7, labelpad=1)
-    ins.set_ylabel(r"$z$", fontsize=7, labelpad=1)
-    ins.tick_params(labelsize=6)
-    if n == 0:
-        no_data(ins, "no cell with 2 dt")
+            no_data(ax, "no cell with 2 dt" if k == 1 else "no finite data")
+        handles = ax.get_legend_handles_labels()[0]
+        if handles:
+            ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.13),
+                      ncol=2 if len(handles) > 4 else 1, frameon=False)  # fmt: skip
     fig.suptitle("Long-lived contact network: coordination and deflection-angle moments")
     return fig
 
@@ -811,6 +822,16 @@ def fig_xi_vs_n(size_df):
 # ---------------------------------------------------------------- speed vs error ----------
 
 
+def _readable_log_axis(axis) -> None:
+    """Log axis labels that never overlap: minor ticks unlabelled, and where the data span
+    less than a decade (no power of ten in view) four plain-number major ticks instead."""
+    axis.set_minor_formatter(matplotlib.ticker.NullFormatter())
+    lo, hi = sorted(axis.get_view_interval())
+    if lo > 0 and hi / lo < 10:
+        axis.set_major_locator(matplotlib.ticker.MaxNLocator(4))
+        axis.set_major_formatter(matplotlib.ticker.FuncFormatter(lambda v, _: f"{v:.3g}"))
+
+
 def fig_speed_vs_error(sve):
     """Relative error of p^s, s^s and z against the finest (dt, tol) run of each cell,
     against wall time per unit strain; circles vary dt, triangles vary tol."""
@@ -837,12 +858,14 @@ def fig_speed_vs_error(sve):
                     )  # fmt: skip
                     for x, y, d, t in zip(w[m], err[m], dt[m], tol[m], strict=True):
                         ax.annotate(
-                            f"{d:g}/{t:g}", (x, y), fontsize=5, xytext=(2, 2),
+                            f"{d:g}/{t:g}", (x, y), fontsize=7, xytext=(3, 3),
                             textcoords="offset points",
                         )  # fmt: skip
                     drew = True
         ax.set_xscale("log")
         ax.set_yscale("log")
+        for axis in (ax.xaxis, ax.yaxis):
+            _readable_log_axis(axis)
         ax.set_xlabel(r"wall time per unit strain  [s / $\dot\gamma t$]")
         ax.set_ylabel(f"relative error of {lab} vs finest (dt, tol)  [-]")
         if drew:
