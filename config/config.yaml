@@ -1,39 +1,47 @@
-# The full study of SPEC section 7: `snakemake -j2` (or plain `snakemake`, profiles/default).
+# The default study of SPEC section 7: `snakemake -j2` (or plain `snakemake`, profiles/default).
+# Sized to stay within an hour on 2 cores at today's engine speed by the cost model below
+# (`python workflow/scripts/estimate_cost.py` prints it: 145 runs, 81-109 core-min, about
+# 41-54 min on 2 cores, the range from the target-error stop). config/README.md says what it
+# leaves out against config/converged.yaml (the full convergence, for a cluster): N = 500
+# not 1000, 3 restitutions not 6, 10 packing fractions not 14, 15 strain units at most.
 #
-# PROVISIONAL COST NUMBERS: strain, transient, the dt lists and the solver tolerance below
-# are sized from quick probes of the engine (N = 1000, 1 thread, this machine; see
-# `resources` at the end), not from a recorded run of benchmarks/bench_engine.py nor from
-# the speed-vs-error study (issue 5). Revisit them when those are in. Cost is dominated by
-# the near-jamming cells (nu >= 0.77: ~10-20 us per grain and step, ~340 solver sweeps per
-# step at nu = 0.79, e = 0), so the runs are short: 10 strain units averaged per cell.
-# Estimate: 6 e x 14 nu x 2 dt = 168 sheared cells (~70 core-min), 14 elastic runs (~5),
-# 18 speed-vs-error runs (~9) and the reductions: about 45-55 min on 2 cores, if e > 0
-# costs no more than e = 0 at the same nu.
+# Every cell runs at three time steps and is extrapolated to dt -> 0 (convergence.csv);
+# the dense cells (nu >= 0.7) run three seeds at their finest dt and stop once p^s and s^s
+# are known to 2 % (at most 15 strain). The speed-vs-error sweep varies the solver
+# tolerance only: its time-step part is the dt-bias table of the convergence runs.
 #
 # Units: time in 1/gamma_dot (sheared) or d/sqrt(T0) (equilibrium), length in mean diameters.
 # Every number is written with a decimal point or an exponent with a dot (1.0e-4): YAML reads
 # a bare 1e-4 as a string, which the schema refuses.
 
-n_grains: 1000       # N of every run; cost ~ N
-seed: 0
+n_grains: 500        # N of every run; cost ~ N
+seed: 0              # the first seed; further seeds are seed + 1, seed + 2, ...
 polydispersity: 0.2  # diameters uniform in [0.8, 1.2] before rescaling
 threads: 1           # numba threads per simulation job (2 cores -> 2 jobs at once)
 
 shear:
-  e: [0.92, 0.75, 0.5, 0.25, 0.1, 0.0]
+  e: [0.92, 0.5, 0.0]
   # dilute to dense, points closer together where the networks grow (nu > 0.6)
-  nu: [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.65, 0.7, 0.73, 0.75, 0.77, 0.78, 0.79, 0.8]
-  # two dt values everywhere (the z-vs-dt inset and a dt check of every cell)
-  dt: [0.002, 0.001]
+  nu: [0.1, 0.3, 0.5, 0.6, 0.65, 0.7, 0.73, 0.75, 0.77, 0.79]
+  # three dt values everywhere (the dt -> 0 limit, its chi^2 and the z-vs-dt panels)
+  dt: [0.004, 0.002, 0.001]
   dt_rules:
     # hot dilute flows (large e, small nu): the fluctuation speed is several gamma_dot d,
     # so the O(|u_n| dt) collision-distance error needs a smaller step
-    - {e_min: 0.7, nu_max: 0.35, dt: [0.001, 0.0005]}
-    # dense flows are cold: larger steps, and each step costs many solver sweeps
-    - {nu_min: 0.64, dt: [0.004, 0.002]}
-  strain: 15.0         # total strain of a run, transient included (provisional; SPEC default 40)
-  transient: 5.0       # strain discarded before averaging (provisional; SPEC default 10)
-  tol: 1.0e-4          # solver tolerance (provisional until the speed-vs-error study)
+    - {e_min: 0.7, nu_max: 0.35, dt: [0.001, 0.0005, 0.00025]}
+    # dense flows: at most 2e-3 (SPEC 7), a factor 4 for the extrapolation's lever arm
+    - {nu_min: 0.64, dt: [0.002, 0.001, 0.0005]}
+  seeds:               # independent seeds at each dense cell's finest dt
+    count: 3
+    nu_min: 0.7
+  target_error:        # dense cells stop once p^s and s^s are known to 2 %
+    error: 0.02
+    nu_min: 0.7
+    min_strain: 5.0    # averaged strain before the first check
+    max_strain: 15.0   # their --strain (transient included): the most they run
+  strain: 15.0         # total strain of a run, transient included (SPEC default 40)
+  transient: 5.0       # strain discarded before averaging (SPEC default 10)
+  tol: 1.0e-4          # solver tolerance (the speed-vs-error study's choice)
   max_iter: null       # null: the engine's default cap (unconverged steps are counted)
   sample_every: 0.05   # contacts/grains sampling interval [1/gamma_dot]
 
@@ -45,12 +53,12 @@ equilibrium:           # e = 1, gamma_dot = 0, at every nu: chi(nu), xi_el(nu)
   tol: 1.0e-4
   sample_every: 0.1
 
-speed_vs_error:        # issue 5: the sweep design is provisional
-  cells:               # dilute, dense, near jamming
+speed_vs_error:        # the solver tolerance at fixed dt (issue 5; dt: see dt_bias.csv)
+  cells:               # dilute, dense, near jamming (also the cells of the dt-bias table)
     - {e: 0.5, nu: 0.3}
     - {e: 0.5, nu: 0.7}
     - {e: 0.0, nu: 0.79}
-  dt: [0.005, 0.0025, 0.001, 0.0005]       # four values over a decade
+  dt: [0.0005]                                   # the finest dense dt of the grid
   tol: [1.0e-2, 1.0e-3, 1.0e-4, 1.0e-5, 1.0e-6]  # five values over four decades
   design: cross        # every dt at the finest tol + every tol at the finest dt
   strain: 5.0          # total strain of a sweep run, transient included
@@ -58,8 +66,8 @@ speed_vs_error:        # issue 5: the sweep design is provisional
   max_iter: null
 
 figures:
-  large_e: [0.92, 0.75, 0.5]
-  small_e: [0.25, 0.1, 0.0]
+  large_e: [0.92, 0.5]
+  small_e: [0.5, 0.0]
   polar_cell: {e: 0.0, nu: 0.79}
   # the force-network size estimator of the headline collapse and of the filled points,
   # chosen before looking at the data, the same as the reduction's `xi_headline`: `corr`,
@@ -68,6 +76,7 @@ figures:
   # three (span, chem, corr) and collapse_stats.csv their statistics
   xi_estimator: corr
   xi_threshold: 1.25
+
 
 # The N series of issue 11 (workflow/rules/size.smk, docs/xi.md): off here, because N = 4000
 # near jamming alone would exceed this config's 60-minute budget on 2 cores. On in
@@ -86,12 +95,16 @@ size_series:
   strain: 15.0
   transient: 5.0
 
-resources:             # cluster requests only (profiles/slurm); no effect on results
+resources:             # the cost model: cluster requests and estimate_cost.py; no effect on results
   # wall time per grain and step [us] against nu, piecewise linear, from quick probes
   # (e = 0.92 at nu = 0.1, e = 0.5 up to 0.7, e = 0 above; 1 thread, this machine;
-  # nu = 0.79 measured in steady state, nu = 0.8 extrapolated)
+  # nu = 0.79 measured in steady state, nu = 0.8 extrapolated). They reproduced the old
+  # default study's 52 min on a shared machine; the quiet-machine benchmark
+  # (benchmarks/bench_engine.py) is 2-3x faster in dense cells, so the estimate is
+  # conservative. The engine's speed-ups (issue 10) are not counted.
   cost_nu: [0.1, 0.3, 0.6, 0.7, 0.75, 0.79, 0.8]
   cost_us_per_grain_step: [0.27, 0.08, 0.14, 0.4, 5.2, 12.0, 20.0]
+  job_overhead_s: 5.0  # start-up, export and reduction of one run
   runtime_factor: 3.0  # request 3x the expected time (doubled again on a retry)
   runtime_floor_min: 10
   mem_mb_base: 4000

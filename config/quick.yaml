@@ -3,6 +3,8 @@
 # Snakemake merges this file over config/config.yaml (the workflow's configfile): every
 # section below is given in full, and lists replace the default lists. Results go to the
 # same results/ tree; use a separate working copy or `--directory` to keep both.
+# Three dt per cell and three seeds in the dense cells, as in the study, so convergence.csv
+# and every table of the converged study are drawn too (their numbers are not converged).
 
 n_grains: 200
 seed: 0
@@ -12,8 +14,10 @@ threads: 1
 shear:
   e: [0.75, 0.0]                 # one e for each stress figure
   nu: [0.3, 0.7, 0.79]           # dilute, dense, near jamming (the polar cell)
-  dt: [0.004, 0.002]
+  dt: [0.004, 0.002, 0.001]
   dt_rules: []                   # no per-region dt lists
+  seeds: {count: 3, nu_min: 0.7}
+  target_error: null             # fixed strain (runs too short for the 2 % stop)
   strain: 4.0                    # total strain, transient included
   transient: 1.0
   tol: 1.0e-4

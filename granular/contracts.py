@@ -49,6 +49,11 @@ FIGURES = (
     "collapse",
     "collapse_estimators",
     "speed_vs_error",
+    # the converged study (issue 12; granular.study.figures_limit): the collapse and z at
+    # dt -> 0, and the dt part of speed against error as bias against that limit
+    "collapse_limit",
+    "network_limit",
+    "dt_bias",
 )
 
 # issue 11 (docs/xi.md; rules in workflow/rules/size.smk): P_C(x) of a dense and a moderate
@@ -205,6 +210,7 @@ TABLE_UNITS: dict[str, dict[str, str]] = {
         "f_bc": "m d tau^-2",
         "persistent": "",
         "image": _ONE,
+        "age": _ONE,
     },
     "grains": {
         "step": _ONE,

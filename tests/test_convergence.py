@@ -351,3 +351,87 @@ def test_collect_runs_bad_input_is_one_line(tmp_path):
         capture_output=True, text=True, timeout=120,
     )  # fmt: skip
     assert r.returncode != 0 and "'0.5:0.7'" in r.stderr and "Traceback" not in r.stderr
+
+
+# ---------------------------------------------------------------- figures ------------------
+
+
+@pytest.fixture
+def limit_tables(tmp_path):
+    from granular.study.collect import write_csv
+
+    rng = np.random.default_rng(9)
+    runs = synthetic_runs(rng, CELLS + [(0.92, 0.75, 5.0), (0.0, 0.7, 4.0)], list(DT), 3)
+    for part in ("p", "s", "xx"):  # a collapse: lhs ~ rhs within noise, one cell rhs = 0
+        runs[f"lhs_{part}"] = runs["p_s"] / 10
+        runs[f"lhs_{part}_err"] = 0.01
+        runs[f"rhs_{part}_corr"] = np.where(runs["nu"] < 0.5, 0.0, runs["p_s"] / 9)
+        runs[f"rhs_{part}_corr_err"] = 0.01
+    keys = ["p_s", "z", "lhs_p", "lhs_s", "lhs_xx", "rhs_p_corr", "rhs_s_corr", "rhs_xx_corr"]
+    conv, pts = cv.convergence_tables(runs, keys)
+    paths = {k: tmp_path / f"{k}.csv" for k in ("conv", "pts", "bias", "stats")}
+    write_csv(conv, paths["conv"])
+    write_csv(pts, paths["pts"])
+    write_csv(cv.dt_bias_table(pts, [(0.5, 0.3), (0.5, 0.7), (0.0, 0.79)]), paths["bias"])
+    write_csv(cv.collapse_statistics(conv, pts, "corr"), paths["stats"])
+    return paths
+
+
+@pytest.mark.parametrize("name", ["collapse_limit", "network_limit", "dt_bias"])
+def test_limit_figures_are_drawn(tmp_path, limit_tables, name):
+    from granular.study.figures_limit import make_limit_figure
+
+    paths = make_limit_figure(
+        name, tmp_path / "fig" / f"{name}.png", convergence=limit_tables["conv"],
+        points=limit_tables["pts"], collapse_limit=limit_tables["stats"],
+        dt_bias=limit_tables["bias"],
+    )  # fmt: skip
+    assert [p.suffix for p in paths] == [".png", ".pdf"]
+    assert all(p.stat().st_size > 1000 for p in paths)
+
+
+def test_limit_figures_survive_empty_tables(tmp_path):
+    from granular.study.figures_limit import make_limit_figure
+
+    empty = {
+        "conv": pd.DataFrame(columns=cv.CONVERGENCE_COLUMNS),
+        "pts": pd.DataFrame(columns=cv.POINT_COLUMNS),
+        "bias": pd.DataFrame(columns=cv.BIAS_COLUMNS),
+    }
+    files = {}
+    for k, df in empty.items():
+        files[k] = tmp_path / f"{k}.csv"
+        df.to_csv(files[k], index=False)
+    for name in ("collapse_limit", "network_limit", "dt_bias"):
+        make_limit_figure(name, tmp_path / f"{name}.png", convergence=files["conv"],
+                          points=files["pts"], dt_bias=files["bias"])  # fmt: skip
+
+
+def test_plot_command_draws_a_limit_figure(tmp_path, limit_tables):
+    out = tmp_path / "network_limit.png"
+    r = subprocess.run(
+        [sys.executable, "-m", "granular", "plot", "network_limit", "--convergence",
+         str(limit_tables["conv"]), "--convergence-points", str(limit_tables["pts"]),
+         "--out", str(out)],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    assert out.is_file() and out.with_suffix(".pdf").is_file()
+    r = subprocess.run(
+        [sys.executable, "-m", "granular", "plot", "dt_bias", "--dt-bias",
+         str(tmp_path / "missing.csv"), "--out", str(out)],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert r.returncode != 0 and "does not exist" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_largest_enough_dt():
+    from granular.study.figures_limit import largest_enough_dt
+
+    bias = pd.DataFrame({
+        "e": 0.5, "nu": 0.7, "observable": "z", "dt": [0.0005, 0.001, 0.002, 0.004],
+        "enough": [True, True, False, True],  # 0.004 passes by chance: not counted
+    })  # fmt: skip
+    assert largest_enough_dt(bias)["dt_enough"].iloc[0] == 0.001
+    bias["enough"] = False
+    assert math.isnan(largest_enough_dt(bias)["dt_enough"].iloc[0])

@@ -56,6 +56,8 @@ shear:
   nu: [0.3, 0.7]
   dt: [0.004, 0.002]
   dt_rules: []
+  seeds: {count: 2, nu_min: 0.7}
+  target_error: null
   strain: 2.0
   transient: 0.5
   tol: 1.0e-4
@@ -82,7 +84,6 @@ figures:
   xi_estimator: corr
   xi_threshold: 1.25
 """
-
 
 
 def workdir(tmp_path: Path) -> Path:
@@ -117,14 +118,72 @@ def test_default_target_is_the_study(tmp_path):
     r = snakemake(wd, "-n", "-j2")
     assert r.returncode == 0, r.stderr + r.stdout
     out = r.stdout + r.stderr
-    for rule in ("simulate", "equilibrate", "reduce", "collect", "figure_collapse", "all"):
+    for rule in ("simulate", "equilibrate", "reduce", "collect", "figure", "default"):
         assert f"\n{rule} " in out or f"\n{rule}  " in out, rule
-    # 6 e x 14 nu x 2 dt sheared cells (the job table lists the count after the rule name)
+    # 3 e x 10 nu x 3 dt sheared cells, 2 further seeds at the finest dt of the 5 dense nu
+    # (the job table lists the count after the rule name)
     counts = dict(
         line.split()[:2] for line in out.splitlines() if len(line.split()) == 2 and line[0] != " "
     )
-    assert counts.get("simulate") == "168"
-    assert counts.get("equilibrate") == "14"
+    assert counts.get("simulate") == "90"
+    assert counts.get("simulate_seed") == str(3 * 5 * 2)
+    assert counts.get("equilibrate") == "10"
+    assert counts.get("convergence") == "1"
+
+
+def _job_counts(out: str) -> dict:
+    """The job table of `snakemake -n` (rule, count)."""
+    lines = [line.split() for line in out.splitlines() if line and line[0] != " "]
+    return {w[0]: w[1] for w in lines if len(w) == 2 and w[1].isdigit()}
+
+
+@needs_snakemake
+def test_workflow_snakefile_and_module_import_plan_the_same_study(tmp_path):
+    """`snakemake -s workflow/Snakefile` (its rule all) and a workflow that imports it with
+    `module` plan the same jobs as the root Snakefile; the figure rule makes the SPEC 7
+    figures of granular.contracts from its table."""
+    wd = workdir(tmp_path)
+    root = snakemake(wd, "-n", "-j2")
+    assert root.returncode == 0, root.stderr + root.stdout
+    want = _job_counts(root.stdout + root.stderr)
+    want.pop("default")
+    direct = snakemake(wd, "-n", "-j2", "-s", "workflow/Snakefile")
+    assert direct.returncode == 0, direct.stderr + direct.stdout
+    got = _job_counts(direct.stdout + direct.stderr)
+    assert got.pop("all") == "1" and got == want
+    (wd / "imported").mkdir()
+    (wd / "imported" / "Snakefile").write_text(
+        'configfile: "config/config.yaml"\n\n\n'
+        "module granular:\n"
+        '    snakefile:\n        "../workflow/Snakefile"\n'
+        "    config:\n        config\n\n\n"
+        "use rule * from granular\n"
+    )
+    mod = snakemake(wd, "-n", "-j2", "-s", "imported/Snakefile", "-d", ".")
+    assert mod.returncode == 0, mod.stderr + mod.stdout
+    got = _job_counts(mod.stdout + mod.stderr)
+    assert got.pop("all") == "1" and got == want
+    assert want.get("figure") == "8"  # the eight figures of SPEC 7, by the one figure rule
+
+
+@needs_snakemake
+def test_dense_cells_stop_at_the_target_error(tmp_path):
+    """Inside shear.target_error's region the rule passes --target-error, --min-strain and
+    the maximum strain as --strain; elsewhere the fixed strain; further seeds likewise."""
+    wd = workdir(tmp_path)
+    dense = "results/cells/e=0.5/nu=0.7/dt=0.001/run.json"
+    seed = "results/seeds/e=0/nu=0.79/dt=0.0005/seed=2/run.json"
+    dilute = "results/cells/e=0.5/nu=0.3/dt=0.001/run.json"
+    r = snakemake(wd, "-n", "-p", dense, seed, dilute)
+    assert r.returncode == 0, r.stderr + r.stdout
+    cmds = [ln for ln in (r.stdout + r.stderr).splitlines() if "granular simulate" in ln]
+    assert len(cmds) == 3, cmds
+    for c in cmds:
+        if "nu 0.3" in c:
+            assert "--strain 15.0" in c and "--target-error" not in c
+        else:
+            assert "--target-error 0.02 --min-strain 5.0" in c and "--strain 15.0" in c
+    assert any("--seed 2" in c and "results/seeds/" in c for c in cmds)
 
 
 @needs_snakemake
@@ -146,6 +205,8 @@ def test_workflow_profile_default_is_used(tmp_path):
         ("shear:\n  strain: ten\n", "'ten' is not of type 'number'"),
         ("shear:\n  tol: 1e-4\n", "'1e-4' is not valid"),
         ("figures:\n  xi_estimator: best\n", "'best' is not one of"),
+        ("shear:\n  seeds: {count: 0}\n", "0 is less than the minimum of 1"),
+        ("shear:\n  target_error: {error: 2.0}\n", "is not valid under any of the given schemas"),
     ],
 )
 def test_schema_rejects_wrong_key_or_type(tmp_path, bad, message):
@@ -328,6 +389,7 @@ def test_polar_from_contacts_table(tmp_path):
         "f_bc": rng.random(n),
         "persistent": np.zeros(n, bool),
         "image": np.zeros(n, np.int8),
+        "age": np.ones(n, np.int32),
     }
     meta = file_metadata({"e": 0.0, "nu": 0.79, "dt": 0.002}, 1)
     with TableWriter(tmp_path / "contacts.parquet", "contacts", meta) as w:
@@ -347,9 +409,17 @@ def expected_outputs():
         "results/tables/collapse.csv",
         "results/tables/equilibrium.csv",
         "results/tables/speed_vs_error.csv",
+        "results/tables/convergence.csv",
+        "results/tables/convergence_points.csv",
+        "results/tables/seed_consistency.csv",
+        "results/tables/dt_bias.csv",
+        "results/tables/collapse_limit.csv",
     ]
     for name in FIGURES:
         out += [f"results/figures/{name}.png", f"results/figures/{name}.pdf"]
+    for e in ("0.75", "0"):
+        d = f"results/seeds/e={e}/nu=0.7/dt=0.002/seed=1"
+        out += [f"{d}/run.json", f"{d}/observables.json"]
     for e in ("0.75", "0"):
         for nu in ("0.3", "0.7"):
             for dt in ("0.004", "0.002"):
@@ -391,6 +461,22 @@ def test_tiny_study_end_to_end(tmp_path):
     sve = pd.read_csv(tables / "speed_vs_error.csv")
     assert list(sve.columns) == SVE_COLUMNS and len(sve) == 3
     assert sve["is_reference"].sum() == 1
+    # the converged study's tables: 4 cells x every figure observable, 2 dt each (a line
+    # through two points: dof 0, chi2_dof empty); the seeds of the two dense cells
+    from granular.study import convergence as cv
+
+    conv = pd.read_csv(tables / "convergence.csv")
+    assert list(conv.columns) == cv.CONVERGENCE_COLUMNS
+    assert set(conv["dt_values"].dropna()) <= {"0.002;0.004", "0.002", "0.004"}
+    p_s = conv[conv["observable"] == "p_s"]
+    assert len(p_s) == 4 and np.isfinite(p_s["extrapolated"]).all()
+    pts = pd.read_csv(tables / "convergence_points.csv")
+    dense = pts[(pts["observable"] == "p_s") & (pts["nu"] == 0.7) & (pts["dt"] == 0.002)]
+    assert list(dense["n_seeds"]) == [2, 2]
+    seeds = pd.read_csv(tables / "seed_consistency.csv").set_index("observable")
+    assert seeds.loc["p_s", "n_pairs"] == 2
+    assert set(pd.read_csv(tables / "dt_bias.csv")["nu"]) == {0.7}
+    assert len(list((wd / "results" / "benchmarks" / "simulate_seed").rglob("*.tsv"))) == 2
     # logs and benchmarks of every simulation
     assert len(list((wd / "results" / "benchmarks" / "simulate").rglob("*.tsv"))) == 8
     assert (wd / "results" / "logs" / "collect.log").is_file()

@@ -2,7 +2,9 @@
 
 NAME is one of: stress_large_e, stress_small_e (normalised p and s against nu, C_v insets),
 polar (C(theta), F_bc(theta) of one cell), anisotropy, network (z, Phi, Psi), collapse,
-collapse_estimators, speed_vs_error. --out names the PNG; the PDF gets the same stem.
+collapse_estimators, speed_vs_error; and from the convergence tables (granular collect
+--runs): collapse_limit, network_limit, dt_bias (granular.study.figures_limit). --out names
+the PNG; the PDF gets the same stem.
 """
 
 from __future__ import annotations
@@ -23,6 +25,12 @@ def add_arguments(parser) -> None:
         "--cells", nargs="+", metavar="DIR", help="reduced cell directories (deflection figure)"
     )
     parser.add_argument("--size", metavar="CSV", help="results/tables/xi_vs_n.csv (xi_vs_n)")
+    parser.add_argument("--convergence", metavar="CSV", help="results/tables/convergence.csv")
+    parser.add_argument(
+        "--convergence-points", metavar="CSV", help="results/tables/convergence_points.csv"
+    )
+    parser.add_argument("--collapse-limit", metavar="CSV", help="results/tables/collapse_limit.csv")
+    parser.add_argument("--dt-bias", metavar="CSV", help="results/tables/dt_bias.csv")
     parser.add_argument(
         "--e-values",
         nargs="+",
@@ -41,6 +49,20 @@ def add_arguments(parser) -> None:
 
 
 def main(args) -> int:
+    from granular.study.figures_limit import LIMIT_FIGURES, make_limit_figure
+
+    if args.name in LIMIT_FIGURES:
+        paths = make_limit_figure(
+            args.name,
+            args.out,
+            convergence=args.convergence,
+            points=args.convergence_points,
+            collapse_limit=args.collapse_limit,
+            dt_bias=args.dt_bias,
+            xi_estimator=args.xi_estimator,
+        )
+        print(" ".join(map(str, paths)))
+        return 0
     paths = make_figure(
         args.name,
         args.out,

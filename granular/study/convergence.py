@@ -185,21 +185,28 @@ def richardson(dt, y, err, order: int = 1) -> Fit:
     if n < 2:
         return _NAN_FIT
     order = min(int(order), n - 1)
-    A = np.vander(dt, order + 1, increasing=True)  # columns 1, dt, dt^2, ...
     weighted = bool(np.all(np.isfinite(err)) and np.all(err > 0))
     if not weighted and np.all(y == y[0]):
         coef = np.zeros(n)
         coef[0] = 1.0
         return Fit(float(y[0]), 0.0, 0.0, math.nan, n - order - 1, coef, order)
-    w = 1.0 / err**2 if weighted else np.ones(n)
-    AtW = A.T * w
-    cov = np.linalg.inv(AtW @ A)
-    beta = cov @ (AtW @ y)
-    coef = (cov @ AtW)[0]
+    # Solved through the SVD of sqrt(W) A with dt in units of its largest value, which stays
+    # well conditioned when the errors differ by many decades (a quantity pinned at a bound
+    # at one dt, e.g. z = 1 with error 1e-11, next to an ordinary point).
+    scale = float(np.max(np.abs(dt))) or 1.0
+    A = np.vander(dt / scale, order + 1, increasing=True)  # columns 1, dt, dt^2, ...
+    sw = 1.0 / err if weighted else np.ones(n)
+    U, S, Vt = np.linalg.svd(A * sw[:, None], full_matrices=False)
+    keep = S > S[0] * 1e-14
+    pinv = (Vt[keep].T / S[keep]) @ U[:, keep].T  # (order + 1, n): beta = pinv (sw y)
+    beta = pinv @ (sw * y)
+    cov = (Vt[keep].T / S[keep] ** 2) @ Vt[keep]
+    coef = pinv[0] * sw
     resid = y - A @ beta
     dof = n - order - 1
-    chi2 = float(np.sum(resid**2 * w)) if weighted else math.nan
+    chi2 = float(np.sum((resid * sw) ** 2)) if weighted else math.nan
     e0 = math.sqrt(max(cov[0, 0], 0.0)) if weighted else math.nan
+    beta = beta / scale ** np.arange(order + 1)
     higher = tuple(float(b) for b in beta[2:])
     return Fit(float(beta[0]), e0, float(beta[1]), chi2, dof, coef, order, higher)
 
@@ -311,9 +318,14 @@ def read_runs(dirs) -> pd.DataFrame:
         row = read_observables(obs_path)
         run = _load_json(run_path)
         params = run.get("params", {}) if isinstance(run.get("params"), dict) else {}
+        # the cell's nominal (e, nu, dt), as run, to 12 digits: runs of one cell group
+        # together whatever nu the packer reached or observables.json rounds to
         for k in ("e", "nu", "dt"):
-            if not math.isfinite(float(row.get(k, math.nan))) and k in params:
-                row[k] = float(params[k])
+            v = params.get(k, row.get(k))
+            try:
+                row[k] = float(f"{float(v):.12g}")
+            except (TypeError, ValueError):
+                raise UserError(f"run {str(d)!r} does not say its {k}") from None
         row["seed"] = int(params.get("seed", 0))
         steps = float(run.get("steps", math.nan))
         strain = steps * float(row["dt"]) * float(params.get("shear_rate", 1.0))
@@ -339,6 +351,12 @@ def _num(df: pd.DataFrame, name: str) -> np.ndarray:
     if name in df.columns:
         return pd.to_numeric(df[name], errors="coerce").to_numpy(dtype=float)
     return np.full(len(df), np.nan)
+
+
+def _mean(x: np.ndarray) -> float:
+    """Mean of the finite entries (NaN if none, without numpy's warning)."""
+    x = x[np.isfinite(x)]
+    return float(np.mean(x)) if len(x) else math.nan
 
 
 def _join(xs) -> str:
@@ -376,8 +394,8 @@ def convergence_tables(runs: pd.DataFrame, observables=FIT_OBSERVABLES):
             pts = []
             for dt, sub in cell.groupby("dt"):
                 m = combine_seeds(_num(sub, key), _num(sub, f"{key}_err"), scales[key])
-                one = scales[key] * np.nanmean(_num(sub, f"{key}_err"))
-                wall = np.nanmean(_num(sub, "wall_per_strain"))
+                one = scales[key] * _mean(_num(sub, f"{key}_err"))
+                wall = _mean(_num(sub, "wall_per_strain"))
                 pts.append((float(dt), m, float(one), float(wall)))
             dts = np.array([p[0] for p in pts])
             ys = np.array([p[1].value for p in pts])

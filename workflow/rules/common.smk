@@ -10,29 +10,21 @@ from pathlib import Path
 
 import granular
 from granular.contracts import FIGURES
+from granular.study.plan import Plan, fmt, sweep_tol_factor
 from snakemake.utils import validate
 
 validate(config, schema="../schemas/config.schema.yaml")
 
 
 # ---------------------------------------------------------------- wildcard values -----------
-
-
-def fmt(x):
-    """Canonical text of a number in a path: ``0.7`` (not ``0.70``), ``0`` (not ``0.0``),
-    ``0.0005``, ``1e-05``. Every path of the workflow is built with this function, and the
-    rules refuse a wildcard that is not in this form (see :func:`canonical`)."""
-    x = float(x)
-    if x == 0:
-        return "0"
-    return f"{x:.12g}"
+# fmt: the canonical text of a number in a path, 0.7 not 0.70, 0 not 0.0 (granular.study.plan)
 
 
 def canonical(wildcards):
     """Raise a clear error if a requested path spells a number non-canonically (nu=0.70)."""
     for name, value in wildcards.items():
-        if name in ("e", "nu", "dt", "tol"):
-            want = fmt(value)
+        if name in ("e", "nu", "dt", "tol", "seed"):
+            want = str(int(value)) if name == "seed" else fmt(value)
             if value != want:
                 raise ValueError(
                     f"wildcard {name}={value!r} is not canonical; request {name}={want} instead"
@@ -48,36 +40,33 @@ wildcard_constraints:
     nu=NUM,
     dt=NUM,
     tol=NUM,
+    seed=r"[0-9]+",
 
 
 # ---------------------------------------------------------------- the grid ------------------
+# granular.study.plan.Plan holds the grid, the seeds, the run lengths and the cost model, so
+# that workflow/scripts/estimate_cost.py prints the same plan the workflow runs.
 
+PLAN = Plan(config)
 SHEAR = config["shear"]
 EQUIL = config["equilibrium"]
 SWEEP = config["speed_vs_error"]
 FIGS = config["figures"]
 
-E_VALUES = [fmt(e) for e in SHEAR["e"]]
-NU_VALUES = [fmt(nu) for nu in SHEAR["nu"]]
-
-
-def dt_values(e, nu):
-    """The dt list of cell (e, nu): the first matching entry of ``shear.dt_rules`` wins,
-    else ``shear.dt``. Units 1/gamma_dot."""
-    e, nu = float(e), float(nu)
-    for rule_ in SHEAR.get("dt_rules", []):
-        if rule_.get("e_min", -1) <= e <= rule_.get("e_max", 2) and rule_.get(
-            "nu_min", 0
-        ) <= nu <= rule_.get("nu_max", 1):
-            return [fmt(dt) for dt in rule_["dt"]]
-    return [fmt(dt) for dt in SHEAR["dt"]]
-
-
-CELLS = [(e, nu, dt) for e in E_VALUES for nu in NU_VALUES for dt in dt_values(e, nu)]
+E_VALUES = PLAN.e_values
+NU_VALUES = PLAN.nu_values
+dt_values = PLAN.dt_values
+# (e, nu, dt) at the config's seed: results/cells/...; further seeds: results/seeds/...
+CELLS = PLAN.cells
+SEED_RUNS = PLAN.seed_runs
 
 
 def cell_dir(e, nu, dt):
     return f"results/cells/e={fmt(e)}/nu={fmt(nu)}/dt={fmt(dt)}"
+
+
+def seed_dir(e, nu, dt, seed):
+    return f"results/seeds/e={fmt(e)}/nu={fmt(nu)}/dt={fmt(dt)}/seed={int(seed)}"
 
 
 def eq_dir(nu):
@@ -88,27 +77,11 @@ def sweep_dir(e, nu, dt, tol):
     return f"results/speed_vs_error/cells/e={fmt(e)}/nu={fmt(nu)}/dt={fmt(dt)}/tol={fmt(tol)}"
 
 
-def sweep_points():
-    """(e, nu, dt, tol) of the speed-vs-error runs, as path strings.
-
-    ``design: grid`` runs every dt with every tol; ``design: cross`` runs every dt at the
-    finest tol and every tol at the finest dt (the reference point is in both)."""
-    dts = sorted({float(x) for x in SWEEP["dt"]})
-    tols = sorted({float(x) for x in SWEEP["tol"]})
-    if SWEEP["design"] == "grid":
-        pairs = [(dt, tol) for dt in dts for tol in tols]
-    else:
-        pairs = sorted({(dt, tols[0]) for dt in dts} | {(dts[0], tol) for tol in tols})
-    return [
-        (fmt(c["e"]), fmt(c["nu"]), fmt(dt), fmt(tol))
-        for c in SWEEP["cells"]
-        for dt, tol in pairs
-    ]
-
-
-SWEEP_POINTS = sweep_points()
+SWEEP_POINTS = PLAN.sweep_points()
 # equilibrium runs are needed at every nu of the grid and of the sweep
-EQ_NU = sorted({*NU_VALUES, *(p[1] for p in SWEEP_POINTS)}, key=float)
+EQ_NU = PLAN.equilibrium_nu()
+# every run directory of the sheared grid, every seed (the convergence table's input)
+RUN_DIRS = [cell_dir(*c) for c in CELLS] + [seed_dir(*r) for r in SEED_RUNS]
 
 
 def nearest_cell(e, nu):
@@ -120,6 +93,16 @@ def nearest_cell(e, nu):
     nu_best = min(NU_VALUES, key=lambda x: abs(float(x) - float(nu)))
     dt_best = min(dt_values(e_best, nu_best), key=float)
     return e_best, nu_best, dt_best
+
+
+def run_length_args(wildcards):
+    """--strain/--transient (and --target-error/--min-strain inside the target region) of
+    a sheared run at wildcards.nu; --strain is then the maximum strain."""
+    rl = PLAN.run_length(wildcards.nu)
+    out = f"--strain {rl['strain']} --transient {rl['transient']}"
+    if rl["target_error"] is not None:
+        out += f" --target-error {rl['target_error']} --min-strain {rl['min_strain']}"
+    return out
 
 
 # ---------------------------------------------------------------- rerun triggers ------------
@@ -186,27 +169,13 @@ SRC = {cmd: source_hash(cmd) for cmd in ("simulate", "reduce", "collect", "plot"
 
 
 # ---------------------------------------------------------------- cost model ----------------
-
-
-def us_per_grain_step(nu):
-    """Expected wall time per grain and step [microseconds], piecewise linear in nu from
-    ``resources.cost_nu`` / ``resources.cost_us_per_grain_step`` (dense cells cost more).
-    """
-    xs = config["resources"]["cost_nu"]
-    ys = config["resources"]["cost_us_per_grain_step"]
-    nu = float(nu)
-    if nu <= xs[0]:
-        return ys[0]
-    for (x0, y0), (x1, y1) in zip(zip(xs, ys), zip(xs[1:], ys[1:])):
-        if nu <= x1:
-            return y0 + (y1 - y0) * (nu - x0) / (x1 - x0)
-    return ys[-1]
+# granular.study.plan: us per grain and step against nu (resources.cost_*), times the steps
+# strain/dt, plus resources.job_overhead_s; a run with a target error asks for its maximum.
 
 
 def expected_minutes(nu, dt, strain, n_grains):
     """Expected wall time of one simulation [min], before the safety factor."""
-    steps = float(strain) / float(dt)
-    return steps * n_grains * us_per_grain_step(nu) * 1e-6 / 60.0
+    return PLAN.expected_minutes(nu, dt, strain, n_grains) + PLAN.overhead_min
 
 
 def runtime_min(minutes, attempt=1):
@@ -219,18 +188,15 @@ def runtime_min(minutes, attempt=1):
 
 
 def cell_runtime(wildcards, attempt):
-    strain = SHEAR["strain"]  # total, transient included
-    return runtime_min(
-        expected_minutes(wildcards.nu, wildcards.dt, strain, config["n_grains"]),
-        attempt,
-    )
+    """A sheared run (any seed): its maximum strain (a target error may stop it earlier)."""
+    return runtime_min(PLAN.cell_minutes(wildcards.nu, wildcards.dt)[1], attempt)
 
 
 def sweep_runtime(wildcards, attempt):
-    strain = SWEEP["strain"]
-    m = expected_minutes(wildcards.nu, wildcards.dt, strain, config["n_grains"])
-    tol_factor = max(1.0, math.log10(1e-3 / float(wildcards.tol)) + 1.0)
-    return runtime_min(m * tol_factor, attempt)
+    m = expected_minutes(
+        wildcards.nu, wildcards.dt, SWEEP["strain"], config["n_grains"]
+    )
+    return runtime_min(m * sweep_tol_factor(wildcards.tol), attempt)
 
 
 def eq_runtime(wildcards, attempt):
@@ -251,13 +217,24 @@ def opt(flag, value):
     return "" if value is None else f"{flag} {value}"
 
 
+# the converged study's tables (granular collect --runs, rule convergence)
+CONVERGENCE_TABLES = {
+    "convergence": "results/tables/convergence.csv",
+    "points": "results/tables/convergence_points.csv",
+    "seeds": "results/tables/seed_consistency.csv",
+    "dt_bias": "results/tables/dt_bias.csv",
+    "collapse_limit": "results/tables/collapse_limit.csv",
+}
+
+
 def study_targets():
-    """Everything ``snakemake`` builds by default: the three tables and every figure."""
+    """Everything ``snakemake`` builds by default: every table and every figure."""
     out = [
         "results/tables/observables.csv",
         "results/tables/collapse.csv",
         "results/tables/equilibrium.csv",
         "results/tables/speed_vs_error.csv",
+        *CONVERGENCE_TABLES.values(),
     ]
     for name in FIGURES:
         out += [f"results/figures/{name}.png", f"results/figures/{name}.pdf"]

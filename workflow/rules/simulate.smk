@@ -1,7 +1,17 @@
 # Stage 1: the Contact Dynamics runs (`granular simulate`, SPEC 8).
 # One sheared cell per (e, nu, dt) and one elastic equilibrium run per nu.
 # params.version / params.src make Snakemake rerun a cell when the library's version or the
-# source of the engine changes (rerun trigger "params").
+# source of the engine changes (rerun trigger "params"). A sheared run's length comes from
+# run_length_args: --strain/--transient, and inside shear.target_error's region
+# --target-error/--min-strain with --strain as the maximum.
+
+SHEAR_EXTRA = " ".join(
+    [
+        opt("--tol", SHEAR.get("tol")),
+        opt("--max-iter", SHEAR.get("max_iter")),
+        opt("--sample-every", SHEAR.get("sample_every")),
+    ]
+)
 
 
 rule simulate:
@@ -29,22 +39,50 @@ rule simulate:
         n_grains=config["n_grains"],
         seed=config["seed"],
         poly=config["polydispersity"],
-        strain=SHEAR["strain"],
-        transient=SHEAR["transient"],
-        extra=" ".join(
-            [
-                opt("--tol", SHEAR.get("tol")),
-                opt("--max-iter", SHEAR.get("max_iter")),
-                opt("--sample-every", SHEAR.get("sample_every")),
-            ]
-        ),
+        length=run_length_args,
+        extra=SHEAR_EXTRA,
         version=VERSION,
         src=SRC["simulate"],
     shell:
         "NUMBA_NUM_THREADS={threads} granular simulate --resume"
         " --e {wildcards.e} --nu {wildcards.nu} --dt {wildcards.dt} --out {params.out}"
-        " --n-grains {params.n_grains} --strain {params.strain}"
-        " --transient {params.transient} --seed {params.seed}"
+        " --n-grains {params.n_grains} {params.length} --seed {params.seed}"
+        " --polydispersity {params.poly} {params.extra} --threads {threads}"
+        " > {log} 2>&1"
+
+
+rule simulate_seed:
+    """A further seed of a sheared cell (its finest dt): the seeds' scatter (issue 12)."""
+    input:
+        canonical,
+    output:
+        run="results/seeds/e={e}/nu={nu}/dt={dt}/seed={seed}/run.json",
+        series="results/seeds/e={e}/nu={nu}/dt={dt}/seed={seed}/series.parquet",
+        contacts="results/seeds/e={e}/nu={nu}/dt={dt}/seed={seed}/contacts.parquet",
+        grains="results/seeds/e={e}/nu={nu}/dt={dt}/seed={seed}/grains.parquet",
+    log:
+        "results/logs/simulate_seed/e={e}/nu={nu}/dt={dt}/seed={seed}.log",
+    benchmark:
+        "results/benchmarks/simulate_seed/e={e}/nu={nu}/dt={dt}/seed={seed}.tsv"
+    conda:
+        "../envs/granular.yaml"
+    threads: config["threads"]
+    resources:
+        runtime=cell_runtime,
+        mem_mb=sim_mem_mb,
+        cpus_per_task=lambda wc, threads: threads,
+    params:
+        out=lambda wc: seed_dir(wc.e, wc.nu, wc.dt, wc.seed),
+        n_grains=config["n_grains"],
+        poly=config["polydispersity"],
+        length=run_length_args,
+        extra=SHEAR_EXTRA,
+        version=VERSION,
+        src=SRC["simulate"],
+    shell:
+        "NUMBA_NUM_THREADS={threads} granular simulate --resume"
+        " --e {wildcards.e} --nu {wildcards.nu} --dt {wildcards.dt} --out {params.out}"
+        " --n-grains {params.n_grains} {params.length} --seed {wildcards.seed}"
         " --polydispersity {params.poly} {params.extra} --threads {threads}"
         " > {log} 2>&1"
 

@@ -75,6 +75,36 @@ properties:
             nu_min: {type: number}
             nu_max: {type: number}
             dt: {$ref: "#/definitions/positive_list"}
+      seeds:
+        description: >
+          further independent seeds at the finest dt of the cells in a region (issue 12):
+          count runs per cell, the config's seed included (seeds seed, seed+1, ...), under
+          results/seeds/e={e}/nu={nu}/dt={dt}/seed={seed}/
+        type: object
+        additionalProperties: false
+        required: [count]
+        properties:
+          count: {type: integer, minimum: 1}
+          e_min: {type: number}
+          e_max: {type: number}
+          nu_min: {type: number}
+          nu_max: {type: number}
+      target_error:
+        description: >
+          cells with nu in [nu_min, nu_max] run until p^s and s^s are known to this relative
+          error (--target-error, checked every 5 strain once min_strain is averaged), at most
+          max_strain (their --strain, transient included); null = fixed strain everywhere
+        oneOf:
+          - type: "null"
+          - type: object
+            additionalProperties: false
+            required: [error, max_strain]
+            properties:
+              error: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}
+              max_strain: {$ref: "#/definitions/positive"}
+              min_strain: {type: number, minimum: 0}
+              nu_min: {type: number}
+              nu_max: {type: number}
       strain:
         description: total strain of a run, transient included [gamma_dot t] (--strain)
         $ref: "#/definitions/positive"
@@ -245,5 +275,10 @@ properties:
       mem_mb_base:
         type: number
         default: 4000
+      job_overhead_s:
+        description: start-up, export and reduction of one run [s], added to its cost
+        type: number
+        minimum: 0
+        default: 0
     default: {}
 required: [n_grains, shear, equilibrium, speed_vs_error]

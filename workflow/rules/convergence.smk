@@ -1,0 +1,158 @@
+# Stage 6: the converged study (issue 12). The further seeds of the dense cells are reduced
+# like the cells; `granular collect --runs` takes every run of every (e, nu, dt, seed) to
+# the dt -> 0 limit with seed-scaled errors (granular.study.convergence), and three figures
+# draw the limit. The further seeds live apart from the cells (their path carries the seed):
+# results/seeds/e={e}/nu={nu}/dt={dt}/seed={seed}/, simulated by rule simulate_seed.
+
+
+localrules:
+    convergence,
+    figure_collapse_limit,
+    figure_network_limit,
+    figure_dt_bias,
+
+
+rule reduce_seed:
+    """Observables of a further seed of a sheared cell, against the elastic run at its nu."""
+    input:
+        canonical,
+        run="results/seeds/e={e}/nu={nu}/dt={dt}/seed={seed}/run.json",
+        series="results/seeds/e={e}/nu={nu}/dt={dt}/seed={seed}/series.parquet",
+        contacts="results/seeds/e={e}/nu={nu}/dt={dt}/seed={seed}/contacts.parquet",
+        grains="results/seeds/e={e}/nu={nu}/dt={dt}/seed={seed}/grains.parquet",
+        eq="results/equilibrium/nu={nu}/observables.json",
+    output:
+        obs="results/seeds/e={e}/nu={nu}/dt={dt}/seed={seed}/observables.json",
+        dist="results/seeds/e={e}/nu={nu}/dt={dt}/seed={seed}/observables.distributions.json",
+    log:
+        "results/logs/reduce_seed/e={e}/nu={nu}/dt={dt}/seed={seed}.log",
+    conda:
+        "../envs/granular.yaml"
+    threads: 1
+    resources:
+        runtime=30,
+        mem_mb=sim_mem_mb,
+    params:
+        dir=lambda wc: seed_dir(wc.e, wc.nu, wc.dt, wc.seed),
+        eq=lambda wc: eq_dir(wc.nu),
+        version=VERSION,
+        src=SRC["reduce"],
+    shell:
+        "NUMBA_NUM_THREADS={threads} granular reduce {params.dir}"
+        " --equilibrium {params.eq} --out {output.obs} > {log} 2>&1"
+
+
+rule convergence:
+    """dt -> 0 limit per (e, nu, observable), the per-dt points, the seeds' consistency,
+    the bias at each dt of the speed-vs-error cells, and the collapse's statistics."""
+    input:
+        obs=[f"{d}/observables.json" for d in RUN_DIRS],
+        runs=[f"{d}/run.json" for d in RUN_DIRS],
+    output:
+        convergence=report(
+            CONVERGENCE_TABLES["convergence"],
+            caption="../report/convergence.rst",
+            category="Tables",
+        ),
+        points=CONVERGENCE_TABLES["points"],
+        seeds=report(
+            CONVERGENCE_TABLES["seeds"],
+            caption="../report/seed_consistency.rst",
+            category="Tables",
+        ),
+        dt_bias=report(
+            CONVERGENCE_TABLES["dt_bias"],
+            caption="../report/dt_bias_table.rst",
+            category="Tables",
+        ),
+        collapse_limit=CONVERGENCE_TABLES["collapse_limit"],
+    log:
+        "results/logs/convergence.log",
+    conda:
+        "../envs/granular.yaml"
+    params:
+        dirs=" ".join(RUN_DIRS),
+        cells=" ".join(f"{fmt(c['e'])},{fmt(c['nu'])}" for c in SWEEP["cells"]),
+        estimator=FIGS["xi_estimator"],
+        version=VERSION,
+        src=SRC["collect"],
+    shell:
+        "granular collect --runs {params.dirs} --xi-estimator {params.estimator}"
+        " --out-convergence {output.convergence}"
+        " --out-convergence-points {output.points}"
+        " --out-seed-consistency {output.seeds}"
+        " --out-dt-bias {output.dt_bias} --dt-bias-cells {params.cells}"
+        " --out-collapse-limit {output.collapse_limit} > {log} 2>&1"
+
+
+rule figure_collapse_limit:
+    """The collapse at dt -> 0 (the headline) and at the finest dt, with statistics."""
+    input:
+        convergence=CONVERGENCE_TABLES["convergence"],
+        points=CONVERGENCE_TABLES["points"],
+        stats=CONVERGENCE_TABLES["collapse_limit"],
+    output:
+        png=report(
+            "results/figures/collapse_limit.png",
+            caption="../report/collapse_limit.rst",
+            category="Figures",
+            subcategory="Force network",
+        ),
+        pdf="results/figures/collapse_limit.pdf",
+    log:
+        "results/logs/figures/collapse_limit.log",
+    conda:
+        "../envs/granular.yaml"
+    params:
+        estimator=FIGS["xi_estimator"],
+        src=SRC["plot"],
+    shell:
+        "granular plot collapse_limit --convergence {input.convergence}"
+        " --convergence-points {input.points} --collapse-limit {input.stats}"
+        " --xi-estimator {params.estimator} --out {output.png} > {log} 2>&1"
+
+
+rule figure_network_limit:
+    """z at dt -> 0 against nu, and z against dt at three nu."""
+    input:
+        convergence=CONVERGENCE_TABLES["convergence"],
+        points=CONVERGENCE_TABLES["points"],
+    output:
+        png=report(
+            "results/figures/network_limit.png",
+            caption="../report/network_limit.rst",
+            category="Figures",
+            subcategory="Force network",
+        ),
+        pdf="results/figures/network_limit.pdf",
+    log:
+        "results/logs/figures/network_limit.log",
+    conda:
+        "../envs/granular.yaml"
+    params:
+        src=SRC["plot"],
+    shell:
+        "granular plot network_limit --convergence {input.convergence}"
+        " --convergence-points {input.points} --out {output.png} > {log} 2>&1"
+
+
+rule figure_dt_bias:
+    """Bias of p^s, s^s, z, lhs_p at each dt against dt -> 0, against wall time per strain."""
+    input:
+        CONVERGENCE_TABLES["dt_bias"],
+    output:
+        png=report(
+            "results/figures/dt_bias.png",
+            caption="../report/dt_bias.rst",
+            category="Figures",
+            subcategory="Numerics",
+        ),
+        pdf="results/figures/dt_bias.pdf",
+    log:
+        "results/logs/figures/dt_bias.log",
+    conda:
+        "../envs/granular.yaml"
+    params:
+        src=SRC["plot"],
+    shell:
+        "granular plot dt_bias --dt-bias {input} --out {output.png} > {log} 2>&1"
