@@ -48,6 +48,7 @@ CONTACTS = pa.schema(
         ("f_bc", pa.float64()),  # (1 + e) mu max(0, -un_pre) / dt
         ("persistent", pa.bool_()),  # the pair also had P > 0 at the previous step
         ("image", pa.int8()),  # Lees-Edwards image of j seen from i: -1, 0, +1
+        ("age", pa.int32()),  # consecutive steps up to this one with P > 0 (persistent: >= 2)
     ]
 )
 

@@ -57,6 +57,7 @@ def contacts_of_step(step):
         "f_bc": np.array([1.0, 0.0, 0.0]),
         "persistent": np.array([True, True, True]),
         "image": np.zeros(3, np.int8),
+        "age": np.array([2, 2, 2], np.int32),
     }
 
 

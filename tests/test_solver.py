@@ -172,3 +172,26 @@ def test_simulate_records_the_complementarity_residual(tmp_path):
     assert np.isclose(solver["complementarity_mean"], comp.mean(), rtol=1e-12)
     assert solver["near_capped_steps"] == int(s["near_capped"].sum())
     assert np.isclose(solver["near_rounds_mean"], s["near_rounds"].mean(), rtol=1e-12)
+
+
+def test_contact_age_counts_consecutive_steps_with_impulse(dense_state):
+    """``age`` (contacts table) is the number of consecutive steps up to and including this
+    one with P > 0: checked step by step against the previous step's contact set, and
+    ``persistent`` is age >= 2."""
+    st, eng = dense_state
+    e2 = Engine(eng.x, eng.y, eng.vx, eng.vy, st["d"], st["L"], 1.0, 1e-3, 0.0, step=eng.step,
+                omega=1.5)  # fmt: skip
+    prev = {}
+    grew = 0
+    for k in range(30):
+        _, _, smp = e2.run(1, sample_first=True)
+        now = {}
+        for a, b, age, pers in zip(smp["i"], smp["j"], smp["age"], smp["persistent"],
+                                   strict=True):  # fmt: skip
+            assert pers == (age >= 2)
+            if k > 0:  # the first step has no previous contact set here
+                assert age == prev.get((a, b), 0) + 1
+            grew += age > 1
+            now[(a, b)] = age
+        prev = now
+    assert grew > 100  # long-lived contacts exist at nu = 0.8

@@ -115,15 +115,20 @@ def _reference_speed(C, nc, temp, shear_rate, dmean):
 
 
 @njit(cache=True)
-def _contact_sums(C, nc, vx, vy, dt, e, pairP):
+def _contact_sums(C, nc, vx, vy, dt, e, pairP, pairAge):
     """Static and collisional stress sums, dissipation and contact counts of the step.
 
+    Sets each candidate's ``C.age``: the consecutive steps up to and including this one with
+    P > 0 (1 + the pair's previous age if P > 0, else 0), and stores it in ``pairAge``.
     Also stores each candidate's impulse in ``pairP`` (zero elsewhere): the next step's warm
     start and persistence reference. Returns ``(s, bc, diss, ncont, npers, ncoll)`` with
     ``s, bc`` arrays (3,) of ``sum n n dist F`` (xx, yy, xy) (module docstring).
     """
+    for a in range(nc):
+        C.age[a] = pairAge[C.pair[a]] + 1 if C.P[a] > 0.0 else 0
     for k in range(pairP.shape[0]):
         pairP[k] = 0.0
+        pairAge[k] = 0
     s = np.zeros(3)
     bc = np.zeros(3)
     diss = 0.0
@@ -133,6 +138,7 @@ def _contact_sums(C, nc, vx, vy, dt, e, pairP):
     for a in range(nc):
         p = C.P[a]
         pairP[C.pair[a]] = p
+        pairAge[C.pair[a]] = C.age[a]
         if p > 0.0:
             i = C.i[a]
             j = C.j[a]
@@ -172,6 +178,7 @@ def _sample_contacts(C, nc, ncont, vx, vy, dt, e):
     s_fbc = np.empty(ncont)
     s_pers = np.empty(ncont, dtype=np.bool_)
     s_img = np.empty(ncont, dtype=np.int8)
+    s_age = np.empty(ncont, dtype=np.int32)
     q = 0
     for a in range(nc):
         p = C.P[a]
@@ -190,8 +197,9 @@ def _sample_contacts(C, nc, ncont, vx, vy, dt, e):
             s_fbc[q] = (1.0 + e) * C.mu[a] * approach / dt
             s_pers[q] = C.Pprev[a] > 0.0
             s_img[q] = C.img[a]
+            s_age[q] = C.age[a]
             q += 1
-    return (s_i, s_j, s_nx, s_ny, s_dist, s_P, s_unpre, s_unpost, s_fbc, s_pers, s_img)
+    return (s_i, s_j, s_nx, s_ny, s_dist, s_P, s_unpre, s_unpost, s_fbc, s_pers, s_img, s_age)
 
 
 @njit(cache=True)
@@ -211,20 +219,23 @@ def _drift(x, y, vx, vy, disp, L, shear_rate, dt, delta_new):
 @njit(cache=True)
 def run_steps(
     x, y, vx, vy, rad, m, inv_m, L, shear_rate, dt, e, step0, nsteps,
-    pi, pj, pairP, disp, since, skin, tol, max_iter, by_cluster, warm_start, sample_first,
-    ser_f, ser_i, omega,
+    pi, pj, pairP, pairAge, disp, since, skin, tol, max_iter, by_cluster, warm_start,
+    sample_first, ser_f, ser_i, omega,
 ):  # fmt: skip
     """Advance ``nsteps`` CD steps from step index ``step0`` (time ``step0 * dt``).
 
     State arrays (N,) are updated in place: positions ``x, y`` (inside the box), lab-frame
-    velocities ``vx, vy``. ``pi, pj, pairP`` is the Verlet list with the previous step's
-    impulse per pair; ``disp`` (N, 2) the peculiar displacement since the last rebuild and
-    ``since`` (1,) the time since it (negative: no list built yet). ``ser_f``
+    velocities ``vx, vy``. ``pi, pj, pairP, pairAge`` is the Verlet list with the previous
+    step's impulse and contact age (int32, see ``age`` below) per pair; ``disp`` (N, 2)
+    the peculiar displacement since the last rebuild and ``since`` (1,) the time since it
+    (negative: no list built yet). ``ser_f``
     (nsteps, N_SF) and ``ser_i`` (nsteps, N_SI) receive the per-step series. If
     ``sample_first``, the contacts with P > 0 of the first step are returned.
 
-    Returns ``(pi, pj, pairP, sample)`` where sample is a tuple of arrays
-    ``(i, j, nx, ny, dist, P, un_pre, un_post, f_bc, persistent, image)``.
+    Returns ``(pi, pj, pairP, pairAge, sample)`` where sample is a tuple of arrays
+    ``(i, j, nx, ny, dist, P, un_pre, un_post, f_bc, persistent, image, age)``; ``age`` is
+    the number of consecutive steps up to and including this one with P > 0 (counted from
+    the start of the run), so ``persistent == (age >= 2)``.
     """
     n = x.shape[0]
     V = L * L
@@ -252,6 +263,7 @@ def run_steps(
         if _list_is_stale(disp, since, shear_rate, rc, skin, skin_c):
             npi, npj = build_pairs(x, y, L, delta, rc)
             pairP = carry_over(pi, pj, pairP, npi, npj, n)
+            pairAge = carry_over(pi, pj, pairAge, npi, npj, n)
             pi = npi
             pj = npj
             disp[:, :] = 0.0
@@ -268,7 +280,7 @@ def run_steps(
             omega,
         )  # fmt: skip
         comp = complementarity(C, nc, nn, vx, vy, shear_rate, L, dt, vref)
-        s, bc, diss, ncont, npers, ncoll = _contact_sums(C, nc, vx, vy, dt, e, pairP)
+        s, bc, diss, ncont, npers, ncoll = _contact_sums(C, nc, vx, vy, dt, e, pairP, pairAge)
         if sample_first and it == 0:
             sample = _sample_contacts(C, nc, ncont, vx, vy, dt, e)
 
@@ -298,11 +310,11 @@ def run_steps(
         _drift(x, y, vx, vy, disp, L, shear_rate, dt, offset((step + 1) * dt, shear_rate, L))
         since[0] += dt
 
-    return pi, pj, pairP, sample
+    return pi, pj, pairP, pairAge, sample
 
 
 SAMPLE_FIELDS = ("i", "j", "nx", "ny", "dist", "impulse", "un_pre", "un_post", "f_bc",
-                 "persistent", "image")  # fmt: skip
+                 "persistent", "image", "age")  # fmt: skip
 
 
 class Engine:
@@ -346,6 +358,7 @@ class Engine:
         self.pi = np.empty(0, dtype=np.int32)
         self.pj = np.empty(0, dtype=np.int32)
         self.pairP = np.empty(0)
+        self.pairAge = np.empty(0, dtype=np.int32)
         self.disp = np.zeros((n, 2))
         self.since = np.full(1, -1.0)  # < 0: no Verlet list built yet
 
@@ -364,11 +377,14 @@ class Engine:
         """
         ser_f = np.empty((nsteps, N_SF))
         ser_i = np.empty((nsteps, N_SI), dtype=np.int64)
-        self.pi, self.pj, self.pairP, sample = run_steps(
+        if self.pairAge.shape != self.pairP.shape:  # a pair list set without ages: restart
+            self.pairAge = np.zeros(self.pairP.shape, dtype=np.int32)
+        self.pi, self.pj, self.pairP, self.pairAge, sample = run_steps(
             self.x, self.y, self.vx, self.vy, self.rad, self.m, self.inv_m, self.L,
             self.shear_rate, self.dt, self.e, self.step, nsteps, self.pi, self.pj, self.pairP,
-            self.disp, self.since, self.skin, self.tol, self.max_iter, self.by_cluster,
-            self.warm_start, sample_first, ser_f, ser_i, self.omega,
+            np.ascontiguousarray(self.pairAge, dtype=np.int32), self.disp, self.since, self.skin,
+            self.tol, self.max_iter, self.by_cluster, self.warm_start, sample_first, ser_f,
+            ser_i, self.omega,
         )  # fmt: skip
         self.step += nsteps
         out = dict(zip(SAMPLE_FIELDS, sample, strict=True)) if sample_first else None

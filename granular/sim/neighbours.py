@@ -137,9 +137,10 @@ def build_pairs(x, y, L, delta, rc):
 def carry_over(old_i, old_j, old_val, new_i, new_j, n):
     """Values of the old pair list transferred to the new one (0 for new pairs).
 
-    Both lists sorted by (i, j); O(P_old + P_new) merge. Returns float64 array (P_new,).
+    Both lists sorted by (i, j); O(P_old + P_new) merge. Returns an array (P_new,) of
+    ``old_val``'s dtype.
     """
-    out = np.zeros(new_i.shape[0])
+    out = np.zeros(new_i.shape[0], dtype=old_val.dtype)
     a = 0
     na = old_i.shape[0]
     for b in range(new_i.shape[0]):

@@ -125,7 +125,7 @@ def _write_json_atomic(path: Path, obj: dict) -> None:
 CHECKPOINT = "checkpoint.npz"
 PARTS = ".parts"
 TABLES = ("series", "contacts", "grains")
-_ENGINE_ARRAYS = ("x", "y", "vx", "vy", "pi", "pj", "pairP", "disp", "since")
+_ENGINE_ARRAYS = ("x", "y", "vx", "vy", "pi", "pj", "pairP", "pairAge", "disp", "since")
 
 
 def _save_checkpoint(path: Path, eng: Engine, state: dict) -> None:
@@ -144,7 +144,8 @@ def _save_checkpoint(path: Path, eng: Engine, state: dict) -> None:
 def _load_checkpoint(path: Path) -> tuple[dict, dict]:
     """``(engine arrays and step, loop bookkeeping)`` of a checkpoint."""
     with np.load(path) as z:
-        arrays = {k: np.ascontiguousarray(z[k]) for k in _ENGINE_ARRAYS}
+        # (a checkpoint without pairAge resumes with ages restarted: Engine.run)
+        arrays = {k: np.ascontiguousarray(z[k]) for k in _ENGINE_ARRAYS if k in z}
         arrays["step"] = int(z["step"])
         return arrays, json.loads(str(z["state"]))
 
@@ -629,7 +630,7 @@ def _step_loop(p: RunParams, ctx: dict, out: Path, loop: dict, meta, progress, s
                         "impulse": smp["impulse"], "force": smp["impulse"] / p.dt,
                         "un_pre": smp["un_pre"], "un_post": smp["un_post"],
                         "f_bc": smp["f_bc"], "persistent": smp["persistent"],
-                        "image": smp["image"],
+                        "image": smp["image"], "age": smp["age"],
                     })  # fmt: skip
                     loop["sampled"] += 1
                 _accumulate(loop, ser_f, ser_i)

@@ -91,6 +91,7 @@ Candidates = namedtuple(
         "b",  # constant part of the velocity law
         "P",  # impulse
         "Pprev",  # previous step's impulse of the pair
+        "age",  # consecutive steps up to this one with P > 0 (int32; set after the solve)
         "mark",  # 1: in a cluster that still needs sweeps (int8)
         "order",  # solve order: contacts grouped by cluster (int64)
         "root",  # cluster root grain of each contact (int64)
@@ -130,6 +131,7 @@ def candidate_arrays(cap, n):
         np.empty(cap),
         np.empty(cap),
         np.empty(cap),
+        np.empty(cap, dtype=np.int32),
         np.zeros(cap, dtype=np.int8),
         np.empty(cap, dtype=np.int64),
         np.empty(cap, dtype=np.int64),
