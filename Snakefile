@@ -1,13 +1,14 @@
 # The granular study (SPEC section 7): `snakemake -j2` builds every table and figure.
-# The rules live in workflow/ (snakemake-workflows layout); the default target is kept here,
-# in the top-level Snakefile, because a `default_target` of an included file is dropped.
+# The workflow and its target `rule all` live in workflow/Snakefile (snakemake-workflows
+# layout; `snakemake -s workflow/Snakefile` and `module` imports use it directly). This file
+# includes it for the plain `snakemake` of the repository root; an included file's
+# default_target is dropped, so `default` names the same target here.
 
 
 include: "workflow/Snakefile"
 
 
-rule all:
+rule default:
     default_target: True
     input:
-        study_targets(),
-        XI_TARGETS,
+        rules.all.input,

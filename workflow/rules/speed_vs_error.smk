@@ -100,23 +100,4 @@ rule speed_vs_error_table:
         "granular collect --sweep {params.dirs} --out-speed-vs-error {output} > {log} 2>&1"
 
 
-rule figure_speed_vs_error:
-    """Error of p^s, s^s and z against wall time per unit strain."""
-    input:
-        "results/tables/speed_vs_error.csv",
-    output:
-        png=report(
-            "results/figures/speed_vs_error.png",
-            caption="../report/speed_vs_error.rst",
-            category="Figures",
-            subcategory="Numerics",
-        ),
-        pdf="results/figures/speed_vs_error.pdf",
-    log:
-        "results/logs/figures/speed_vs_error.log",
-    conda:
-        "../envs/granular.yaml"
-    params:
-        src=SRC["plot"],
-    shell:
-        "granular plot speed_vs_error --speed-vs-error {input} --out {output.png} > {log} 2>&1"
+# its figure is the row "speed_vs_error" of FIGURE_TABLE (rules/figures.smk)
