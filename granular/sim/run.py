@@ -403,7 +403,7 @@ def _resume_key(params: dict) -> dict:
     return {k: v for k, v in params.items() if k in keys}
 
 
-def _prepare(p: RunParams, out: Path, log, engine_options) -> dict:
+def _prepare(p: RunParams, out: Path, log) -> dict:
     """Validate, build the initial state and the engine, check the displacement bound and
     the budget. Touches no file. Returns the run's context (``ctx``)."""
     p.validate()
@@ -433,13 +433,12 @@ def _prepare(p: RunParams, out: Path, log, engine_options) -> dict:
         )
         print(f"granular simulate: warning: {warnings[-1]}", file=log)
     numba.set_num_threads(int(p.threads))
-    opts = dict(engine_options or {})
     eng = Engine(st["x"], st["y"], st["vx"], st["vy"], d, L, gd, p.dt, p.e, tol=p.tol,
-                 max_iter=p.max_iter, skin=p.skin, omega=p.omega, step=st.get("step", 0),
-                 **opts)  # fmt: skip
+                 max_iter=p.max_iter, skin=p.skin, omega=p.omega,
+                 step=st.get("step", 0))  # fmt: skip
     return {"eng": eng, "step0": st.get("step", 0),
             "n": n, "L": L, "gd": gd, "d": d, "m": d**2, "nsteps": nsteps,
-            "t_steps": t_steps, "stride": stride, "opts": opts, "warnings": warnings,
+            "t_steps": t_steps, "stride": stride, "warnings": warnings,
             "seg_steps": max(1, int(round(p.checkpoint_every / p.dt)))}  # fmt: skip
 
 
@@ -702,7 +701,7 @@ def _finish(p: RunParams, ctx: dict, out: Path, loop: dict, meta, stop, log) -> 
             "max_overlap": loop["max_overlap"],
             "contact_updates": loop["updates"],
         },
-        "engine": dict(skin=p.skin, omega=p.omega, **{k: bool(v) for k, v in ctx["opts"].items()}),
+        "engine": dict(skin=p.skin, omega=p.omega),
         "warnings": ctx["warnings"],
     }
     if p.mode == "equilibrium":
@@ -720,7 +719,7 @@ def _finish(p: RunParams, ctx: dict, out: Path, loop: dict, meta, stop, log) -> 
 
 
 def simulate(
-    p: RunParams, out_dir, log=sys.stderr, engine_options=None, resume=False,
+    p: RunParams, out_dir, log=sys.stderr, resume=False,
     progress_every=DEFAULT_EVERY,
 ) -> dict:  # fmt: skip
     """Run one cell and write its tables into ``out_dir``. Returns the run.json dict.
@@ -741,12 +740,13 @@ def simulate(
     full disk: the last checkpoint is kept), :class:`Interrupted` (SIGINT/SIGTERM: a
     checkpoint was written first).
 
-    ``engine_options`` (dict) passes ``by_cluster``/``warm_start`` to the engine
-    (benchmarks only). ``progress_every`` (seconds, 0: off) is the interval of the progress
-    lines on ``log`` (:mod:`granular.sim.progress`).
+    Every option reaches the engine through ``p`` (the engine's ``by_cluster`` and
+    ``warm_start`` switches are for benchmarks and tests that build an
+    :class:`~granular.sim.engine.Engine` themselves). ``progress_every`` (seconds, 0: off)
+    is the interval of the progress lines on ``log`` (:mod:`granular.sim.progress`).
     """
     out = _check_out_dir(out_dir)
-    ctx = _prepare(p, out, log, engine_options)
+    ctx = _prepare(p, out, log)
     progress = Progress(p, log, progress_every)
     _make_out_dir(out)
     with _locked(out), _StopSignals() as signals:
