@@ -435,3 +435,28 @@ def test_largest_enough_dt():
     assert largest_enough_dt(bias)["dt_enough"].iloc[0] == 0.001
     bias["enough"] = False
     assert math.isnan(largest_enough_dt(bias)["dt_enough"].iloc[0])
+
+
+# ---------------------------------------------------------------- long-lived at fixed time --
+
+
+def test_min_age_is_a_fixed_time():
+    assert cv.min_age(0.01, 0.0005) == 21  # lasted 20 steps = 0.01
+    assert cv.min_age(0.01, 0.002) == 6
+    assert cv.min_age(0.001, 0.001) == 2  # tau = dt: the reduction's `persistent`
+
+
+def test_z_fixed_time_counts_only_contacts_that_lasted():
+    """Two sampled steps, each: a chain 0-1-2 of old contacts (age 30) and a young pair 3-4
+    (age 3). At tau = 0.01, dt = 1e-3 only the chain is long-lived: degrees 1, 2, 1 ->
+    z = 4/3; at tau = dt every contact of age >= 2 is: degrees 1, 2, 1, 1, 1 -> z = 6/5."""
+    one = {"i": [0, 1, 3], "j": [1, 2, 4], "nx": [1.0, 1.0, 0.0], "ny": [0.0, 0.0, 1.0],
+           "age": [30, 30, 3]}  # fmt: skip
+    c = {k: np.array(v * 2) for k, v in one.items()}
+    c["step"] = np.array([10, 10, 10, 20, 20, 20])
+    z, _ = cv.z_fixed_time(c, n_grains=8, dt=0.001, tau=0.01)
+    assert z == pytest.approx(4 / 3)
+    z, _ = cv.z_fixed_time(c, n_grains=8, dt=0.001, tau=0.001)
+    assert z == pytest.approx(6 / 5)
+    empty = {k: np.zeros(0) for k in ("step", "i", "j", "nx", "ny", "age")}
+    assert math.isnan(cv.z_fixed_time(empty, 8, 0.001)[0])

@@ -81,12 +81,14 @@ from granular.errors import UserError
 from granular.study.collect import collapse_table, read_observables
 
 # Every observable a figure draws (stress figures, anisotropy, network, collapse with each
-# estimator's closed-form rhs, speed vs error). Each is extrapolated on its own: a ratio
-# of two extrapolations equals the extrapolation of the ratio to first order in dt.
+# estimator's closed-form rhs, speed vs error), and z_tau, z of the contacts that lasted
+# TAU_LONG_LIVED (:func:`z_fixed_time`, from contacts.parquet's age column). Each is
+# extrapolated on its own: a ratio of two extrapolations equals the extrapolation of the
+# ratio to first order in dt.
 FIT_OBSERVABLES = (
     "T", "chi", "p_s", "s_s", "sxx_s", "p_bc", "s_bc", "sxx_bc", "p_kin", "s_kin", "p0",
     "eta0", "p_pred", "s_pred_seed", "s_pred_2d", "C_v", "z", "Phi", "Psi", "a_c",
-    "a_c_prime", "a_f", "a_f_prime", "xi_ratio_span", "xi_ratio_chem", "xi_ratio_corr",
+    "a_c_prime", "a_f", "a_f_prime", "z_tau", "xi_ratio_span", "xi_ratio_chem", "xi_ratio_corr",
     "lhs_p", "lhs_s", "lhs_xx", "rhs_p", "rhs_s", "rhs_xx",
     *(f"rhs_{part}_{est}" for est in ESTIMATORS for part in RHS_PARTS),
 )  # fmt: skip
@@ -289,6 +291,42 @@ def error_scale(groups) -> float:
     return max(1.0, math.sqrt(r2)) if dof else 1.0
 
 
+# ---------------------------------------------------------------- long-lived at fixed time --
+
+TAU_LONG_LIVED = 0.01  # [1/gamma_dot]: a contact is long-lived once it has lasted this long
+
+
+def min_age(tau: float, dt: float) -> int:
+    """Least contact ``age`` (consecutive steps with P > 0, this one included) of a contact
+    that has lasted at least ``tau``: (age - 1) dt >= tau, i.e. 1 + ceil(tau / dt). At
+    tau = dt it is 2, the reduction's ``persistent`` (P > 0 at this step and the last)."""
+    return 1 + int(math.ceil(float(tau) / float(dt) - 1e-9))
+
+
+def z_fixed_time(contacts: dict, n_grains: int, dt: float, tau: float = TAU_LONG_LIVED):
+    """z of the network of contacts that have lasted at least ``tau`` (SPEC 4's z with the
+    dt-independent definition of issue 12: long-lived = persisted for a fixed time, not for
+    one step): per sampled step the graph of grains joined by contacts of ``age`` >=
+    :func:`min_age`, z = (sum of degrees) / (grains of degree >= 1) as a ratio of the
+    steps' mean sums, its error by the delta method with block averaging
+    (:func:`granular.observables.stats.delta_method`).
+
+    ``contacts``: columns ``step, i, j, nx, ny, age`` (arrays of one length, rows grouped by
+    step, as contacts.parquet holds them); the sampled steps are those with a contact.
+    Returns ``(z, z_err)``; NaN when no step has such a contact."""
+    from granular.observables import network, stats
+
+    step = np.asarray(contacts["step"], np.int64)
+    if step.size == 0:
+        return math.nan, math.nan
+    starts = np.flatnonzero(np.r_[True, step[1:] != step[:-1]])
+    ptr = np.r_[starts, step.size].astype(np.int64)
+    use = np.asarray(contacts["age"]) >= min_age(tau, dt)
+    X = network.network_step_stats(ptr, contacts["i"], contacts["j"], contacts["nx"],
+                                   contacts["ny"], use, int(n_grains))  # fmt: skip
+    return stats.delta_method(lambda m: network.network_observables(m)["z"], X)
+
+
 # ---------------------------------------------------------------- reading runs -------------
 
 
@@ -302,9 +340,26 @@ def _load_json(path: Path) -> dict:
     return data
 
 
+def _z_tau(d: Path, row: dict, run: dict) -> tuple[float, float]:
+    """:func:`z_fixed_time` of run ``d`` (NaN without contacts.parquet or its ``age``)."""
+    path = d / "contacts.parquet"
+    if not path.is_file():
+        return math.nan, math.nan
+    import pyarrow.parquet as pq
+
+    if "age" not in pq.read_schema(path).names:
+        return math.nan, math.nan
+    from granular.tables import read_columns
+
+    c = read_columns(path, "contacts", ["step", "i", "j", "nx", "ny", "age"])
+    n = int(run.get("n_grains", row.get("n_grains", 0)) or 0)
+    return z_fixed_time(c, n, float(row["dt"])) if n > 0 else (math.nan, math.nan)
+
+
 def read_runs(dirs) -> pd.DataFrame:
     """One row per run directory (``run.json`` + ``observables.json``): e, nu, dt, seed,
-    wall_per_strain (wall_s over the strain run [s]), every scalar of observables.json, the
+    wall_per_strain (wall_s over the strain run [s]), ``z_tau`` and ``z_tau_err``
+    (:func:`z_fixed_time`; NaN without an ``age`` column), every scalar of observables.json, the
     closed-form rhs of every xi estimator (``rhs_<part>_<est>`` and ``_err``, from
     :func:`granular.study.collect.collapse_table`), and ``path``.
 
@@ -331,6 +386,8 @@ def read_runs(dirs) -> pd.DataFrame:
         strain = steps * float(row["dt"]) * float(params.get("shear_rate", 1.0))
         wall = float(run.get("wall_s", math.nan))
         row["wall_per_strain"] = wall / strain if strain > 0 else math.nan
+        # z with the dt-independent long-lived definition, where the tables have the age
+        row["z_tau"], row["z_tau_err"] = _z_tau(d, row, run)
         rows.append(row)
     if not rows:
         raise UserError("no runs given")

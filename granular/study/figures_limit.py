@@ -135,25 +135,31 @@ def fig_network_limit(conv, points, nu_values=None):
     fig = plt.figure(figsize=(13, 5.2), constrained_layout=True)
     gs = fig.add_gridspec(3, 2, width_ratios=[1.6, 1])
     ax = fig.add_subplot(gs[:, 0])
-    tabs = limit_and_finest(conv, points, ["z"])
+    tabs = limit_and_finest(conv, points, ["z", "z_tau"])
     lim, fine = tabs["dt -> 0"], tabs["finest dt"]
     es = sorted({e for e in col(lim, "e") if np.isfinite(e)}, reverse=True)
     colours = e_colours(es)
-    drew = False
+    drew = have_tau = False
     for e in es:
-        for df, filled, ls in ((lim, True, "-"), (fine, False, "--")):
+        for df, filled, ls, key, marker in (
+            (lim, True, "-", "z", "o"), (fine, False, "--", "z", "o"),
+            (lim, True, ":", "z_tau", "^"),
+        ):  # fmt: skip
             sub = df[np.isclose(col(df, "e"), e)].sort_values("nu")
-            nu, z, ze = col(sub, "nu"), col(sub, "z"), col(sub, "z_err")
+            nu, z, ze = col(sub, "nu"), col(sub, key), col(sub, f"{key}_err")
             ok = np.isfinite(nu) & np.isfinite(z)
             if ok.any():
                 drew = True
+                have_tau |= key == "z_tau"
                 ax.errorbar(
                     nu[ok], z[ok], yerr=np.nan_to_num(ze[ok]), color=colours[e], ls=ls, lw=0.9,
-                    marker="o", ms=4, mfc=colours[e] if filled else "white",
-                    label=f"e = {e:g}" if filled else None,
+                    marker=marker, ms=4, mfc=colours[e] if filled else "white",
+                    label=f"e = {e:g}" if (filled and key == "z") else None,
                 )  # fmt: skip
-    ax.plot([], [], "k-o", ms=4, label="dt -> 0")
+    ax.plot([], [], "k-o", ms=4, label="dt -> 0 (persistent: two consecutive steps)")
     ax.plot([], [], "k--o", ms=4, mfc="white", label="finest dt")
+    if have_tau:
+        ax.plot([], [], "k:^", ms=4, label="dt -> 0, lasted 0.01/gamma_dot (z_tau)")
     ax.set_xlabel(r"packing fraction $\nu$")
     ax.set_ylabel(r"coordination $z$ of long-lived contacts  [-]")
     ax.set_title("(a) z at the time-step limit", fontsize=9)
@@ -201,9 +207,11 @@ def fig_network_limit(conv, points, nu_values=None):
         if not any_line:
             no_data(a, "no cell at this nu")
     fig.suptitle(
-        "Long-lived contacts (persistent over two consecutive steps) at the time-step limit",
+        "Long-lived contacts at the time-step limit: persistent over two consecutive steps "
+        "(a dt-dependent definition)" + ("; triangles: lasted a fixed time" if have_tau else
+        "; the fixed-time definition needs contacts.parquet's age column"),
         fontsize=10,
-    )
+    )  # fmt: skip
     return fig
 
 

@@ -48,6 +48,8 @@ rule convergence:
     input:
         obs=[f"{d}/observables.json" for d in RUN_DIRS],
         runs=[f"{d}/run.json" for d in RUN_DIRS],
+        # z_tau (contacts that lasted a fixed time) is read from the contacts' age column
+        contacts=[f"{d}/contacts.parquet" for d in RUN_DIRS],
     output:
         convergence=report(
             CONVERGENCE_TABLES["convergence"],
