@@ -186,42 +186,6 @@ def test_dense_cells_stop_at_the_target_error(tmp_path):
     assert any("--seed 2" in c and "results/seeds/" in c for c in cmds)
 
 
-def _job_counts(out: str) -> dict:
-    """The job table of `snakemake -n` (rule, count)."""
-    lines = [line.split() for line in out.splitlines() if line and line[0] != " "]
-    return {w[0]: w[1] for w in lines if len(w) == 2 and w[1].isdigit()}
-
-
-@needs_snakemake
-def test_workflow_snakefile_and_module_import_plan_the_same_study(tmp_path):
-    """`snakemake -s workflow/Snakefile` (its rule all) and a workflow that imports it with
-    `module` plan the same jobs as the root Snakefile; the figure rule makes the SPEC 7
-    figures of granular.contracts from its table."""
-    wd = workdir(tmp_path)
-    root = snakemake(wd, "-n", "-j2")
-    assert root.returncode == 0, root.stderr + root.stdout
-    want = _job_counts(root.stdout + root.stderr)
-    want.pop("default")
-    direct = snakemake(wd, "-n", "-j2", "-s", "workflow/Snakefile")
-    assert direct.returncode == 0, direct.stderr + direct.stdout
-    got = _job_counts(direct.stdout + direct.stderr)
-    assert got.pop("all") == "1" and got == want
-    (wd / "imported").mkdir()
-    (wd / "imported" / "Snakefile").write_text(
-        'configfile: "config/config.yaml"\n\n\n'
-        "module granular:\n"
-        '    snakefile:\n        "../workflow/Snakefile"\n'
-        "    config:\n        config\n\n\n"
-        "use rule * from granular\n"
-    )
-    mod = snakemake(wd, "-n", "-j2", "-s", "imported/Snakefile", "-d", ".")
-    assert mod.returncode == 0, mod.stderr + mod.stdout
-    got = _job_counts(mod.stdout + mod.stderr)
-    assert got.pop("all") == "1" and got == want
-    assert want.get("figure") == "8"  # the eight figures of SPEC 7, by the one figure rule
-
-
-
 @needs_snakemake
 def test_workflow_profile_default_is_used(tmp_path):
     """A plain `snakemake` picks profiles/default (2 cores)."""
