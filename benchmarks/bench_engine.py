@@ -5,6 +5,8 @@ For each cell (e, nu) at N = 1000, dt = 1e-3, one thread: a steady state is prep
 ``--strain`` units with each variant of the solver, in interleaved repetitions so that the
 machine's noise hits every variant alike. Every timed run is a fresh worker process (the
 kernels load from numba's cache; only ``Engine.run`` is timed, after 5 warm-up steps).
+Times are the worker's CPU time (``time.process_time``; the engine runs on one thread), which
+a shared, loaded machine disturbs far less than wall time; wall times are kept in the JSON.
 
 Reported: the median wall time per unit strain of the default engine, and each variant's
 ratio to it (> 1: the variant is slower), i.e. the gain of the closed-form/cluster solve,
@@ -69,9 +71,11 @@ def worker(state, dt, nsteps, opts):
                float(st["e"]), step=int(st["step"]), **kw)  # fmt: skip
     v.run(5)  # compiled kernels load from the cache; the first call builds the list
     t0 = time.perf_counter()
+    c0 = time.process_time()
     _, ser_i, _ = v.run(nsteps)
+    cpu = time.process_time() - c0
     wall = time.perf_counter() - t0
-    return {"wall": wall, "sweeps": float(ser_i[:, SI_ITER].mean()),
+    return {"cpu": cpu, "wall": wall, "sweeps": float(ser_i[:, SI_ITER].mean()),
             "updates": int(ser_i[:, SI_UPD].sum())}  # fmt: skip
 
 
@@ -112,12 +116,14 @@ def main():
             nsteps = int(round(strain / args.dt))
             state = Path(tmp) / f"state_{e:g}_{nu:g}.npz"
             prepare(e, nu, args.n_grains, args.dt, args.prepare, state)
-            walls = {k: [] for k in runs}
+            walls = {k: [] for k in runs}  # CPU seconds (module docstring)
+            wall_clock = {k: [] for k in runs}
             info = {}
             for _ in range(args.reps):
                 for name, (opts, tree) in runs.items():
                     r = run_worker(state, args.dt, nsteps, opts, tree)
-                    walls[name].append(r["wall"])
+                    walls[name].append(r["cpu"])
+                    wall_clock[name].append(r["wall"])
                     info[name] = (r["sweeps"], r["updates"])
             base = statistics.median(walls["default"])
             row = {
@@ -129,6 +135,8 @@ def main():
                 "s_per_strain": base / strain,
                 "sweeps_per_step": info["default"][0],
                 "contact_updates_per_s": info["default"][1] / base,
+                "cpu_s": walls,
+                "wall_s": wall_clock,
             }
             for name in runs:
                 if name != "default":
