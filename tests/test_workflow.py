@@ -163,7 +163,9 @@ def test_workflow_snakefile_and_module_import_plan_the_same_study(tmp_path):
     assert mod.returncode == 0, mod.stderr + mod.stdout
     got = _job_counts(mod.stdout + mod.stderr)
     assert got.pop("all") == "1" and got == want
-    assert want.get("figure") == "8"  # the eight figures of SPEC 7, by the one figure rule
+    # one rule draws every figure: SPEC 7's, the converged study's and the deflection figure
+    # (xi_vs_n only with size_series.enabled)
+    assert want.get("figure") == str(len(FIGURES) + 1)
 
 
 @needs_snakemake

@@ -7,9 +7,6 @@
 
 localrules:
     convergence,
-    figure_collapse_limit,
-    figure_network_limit,
-    figure_dt_bias,
 
 
 rule reduce_seed:
@@ -87,74 +84,5 @@ rule convergence:
         " --out-collapse-limit {output.collapse_limit} > {log} 2>&1"
 
 
-rule figure_collapse_limit:
-    """The collapse at dt -> 0 (the headline) and at the finest dt, with statistics."""
-    input:
-        convergence=CONVERGENCE_TABLES["convergence"],
-        points=CONVERGENCE_TABLES["points"],
-        stats=CONVERGENCE_TABLES["collapse_limit"],
-    output:
-        png=report(
-            "results/figures/collapse_limit.png",
-            caption="../report/collapse_limit.rst",
-            category="Figures",
-            subcategory="Force network",
-        ),
-        pdf="results/figures/collapse_limit.pdf",
-    log:
-        "results/logs/figures/collapse_limit.log",
-    conda:
-        "../envs/granular.yaml"
-    params:
-        estimator=FIGS["xi_estimator"],
-        src=SRC["plot"],
-    shell:
-        "granular plot collapse_limit --convergence {input.convergence}"
-        " --convergence-points {input.points} --collapse-limit {input.stats}"
-        " --xi-estimator {params.estimator} --out {output.png} > {log} 2>&1"
-
-
-rule figure_network_limit:
-    """z at dt -> 0 against nu, and z against dt at three nu."""
-    input:
-        convergence=CONVERGENCE_TABLES["convergence"],
-        points=CONVERGENCE_TABLES["points"],
-    output:
-        png=report(
-            "results/figures/network_limit.png",
-            caption="../report/network_limit.rst",
-            category="Figures",
-            subcategory="Force network",
-        ),
-        pdf="results/figures/network_limit.pdf",
-    log:
-        "results/logs/figures/network_limit.log",
-    conda:
-        "../envs/granular.yaml"
-    params:
-        src=SRC["plot"],
-    shell:
-        "granular plot network_limit --convergence {input.convergence}"
-        " --convergence-points {input.points} --out {output.png} > {log} 2>&1"
-
-
-rule figure_dt_bias:
-    """Bias of p^s, s^s, z, lhs_p at each dt against dt -> 0, against wall time per strain."""
-    input:
-        CONVERGENCE_TABLES["dt_bias"],
-    output:
-        png=report(
-            "results/figures/dt_bias.png",
-            caption="../report/dt_bias.rst",
-            category="Figures",
-            subcategory="Numerics",
-        ),
-        pdf="results/figures/dt_bias.pdf",
-    log:
-        "results/logs/figures/dt_bias.log",
-    conda:
-        "../envs/granular.yaml"
-    params:
-        src=SRC["plot"],
-    shell:
-        "granular plot dt_bias --dt-bias {input} --out {output.png} > {log} 2>&1"
+# its figures collapse_limit, network_limit and dt_bias are rows of FIGURE_TABLE
+# (rules/figures.smk)

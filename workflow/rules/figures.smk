@@ -1,9 +1,13 @@
-# Stage 4: the figures of SPEC 7 (`granular plot NAME`), each as PNG and PDF, by one rule.
-# FIGURE_TABLE has a row per name in granular.contracts.FIGURES: the files the figure reads,
-# the `granular plot` options that pass them (and its settings), its report caption and
-# subcategory. Figures only read the tables (and, for the polar plot, one cell directory),
-# so `snakemake -j2 --forcerun collect` or deleting results/figures redoes them alone.
+# The figures (`granular plot NAME`), each as PNG and PDF, by one rule: those of SPEC 7, of
+# the converged study and of the xi study. FIGURE_TABLE has a row per name in
+# granular.contracts.FIGURES and XI_FIGURES: the files the figure reads, the `granular plot`
+# options that pass them (and its settings), its report caption and subcategory. Included
+# last, after the stages whose tables and cells the figures read. Figures only read tables
+# (and a few cell directories), so `snakemake -j2 --forcerun collect` or deleting
+# results/figures redoes them alone.
 
+
+from granular.contracts import XI_FIGURES
 
 POLAR = nearest_cell(FIGS["polar_cell"]["e"], FIGS["polar_cell"]["nu"])
 POLAR_DIR = cell_dir(*POLAR)
@@ -82,13 +86,59 @@ FIGURE_TABLE = {
         "caption": "speed_vs_error",
         "subcategory": "Numerics",
     },
+    # the converged study (rules/convergence.smk): the collapse at dt -> 0 (the headline)
+    # and at the finest dt, with statistics
+    "collapse_limit": {
+        "inputs": [
+            CONVERGENCE_TABLES[k] for k in ("convergence", "points", "collapse_limit")
+        ],
+        "options": (
+            f"--convergence {CONVERGENCE_TABLES['convergence']}"
+            f" --convergence-points {CONVERGENCE_TABLES['points']}"
+            f" --collapse-limit {CONVERGENCE_TABLES['collapse_limit']}"
+            f" --xi-estimator {FIGS['xi_estimator']}"
+        ),
+        "caption": "collapse_limit",
+        "subcategory": "Force network",
+    },
+    # z at dt -> 0 against nu, and z against dt at three nu
+    "network_limit": {
+        "inputs": [CONVERGENCE_TABLES[k] for k in ("convergence", "points")],
+        "options": (
+            f"--convergence {CONVERGENCE_TABLES['convergence']}"
+            f" --convergence-points {CONVERGENCE_TABLES['points']}"
+        ),
+        "caption": "network_limit",
+        "subcategory": "Force network",
+    },
+    # bias of p^s, s^s, z, lhs_p at each dt against dt -> 0, against wall time per strain
+    "dt_bias": {
+        "inputs": [CONVERGENCE_TABLES["dt_bias"]],
+        "options": f"--dt-bias {CONVERGENCE_TABLES['dt_bias']}",
+        "caption": "dt_bias",
+        "subcategory": "Numerics",
+    },
+    # the xi study (rules/size.smk): measured P_C(x) of a dense and a moderate cell against
+    # the uniform angle
+    "deflection": {
+        "inputs": [f"{cell_dir(*c)}/observables.json" for c in XI_DEFLECTION_CELLS],
+        "options": "--cells " + " ".join(cell_dir(*c) for c in XI_DEFLECTION_CELLS),
+        "caption": "deflection",
+        "subcategory": "Force network",
+    },
+    # each estimator's xi/xi_el and lhs_p against N (box-limited labelled)
+    "xi_vs_n": {
+        "inputs": [f"{TABLES}/xi_vs_n.csv"],
+        "options": f"--size {TABLES}/xi_vs_n.csv",
+        "caption": "xi_vs_n",
+        "subcategory": "Force network",
+    },
 }
-# the figures of the converged study (rules/convergence.smk) and of the xi study
-# (rules/size.smk) have rules of their own
-if set(FIGURE_TABLE) - set(FIGURES):
+# every figure of granular.contracts has its row, and only those
+if sorted(FIGURE_TABLE) != sorted(FIGURES + XI_FIGURES):
     raise ValueError(
-        "workflow/rules/figures.smk: FIGURE_TABLE rows "
-        f"{sorted(set(FIGURE_TABLE) - set(FIGURES))} are not in granular.contracts.FIGURES"
+        f"workflow/rules/figures.smk: FIGURE_TABLE rows {sorted(FIGURE_TABLE)} are not "
+        f"granular.contracts.FIGURES + XI_FIGURES {sorted(FIGURES + XI_FIGURES)}"
     )
 
 

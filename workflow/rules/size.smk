@@ -44,29 +44,6 @@ rule collapse_stats:
         " --out-observables {output.obs} --out-collapse-stats {output.stats} > {log} 2>&1"
 
 
-rule figure_deflection:
-    """Measured P_C(x) of a dense and a moderate cell against the uniform angle."""
-    input:
-        obs=[f"{cell_dir(*c)}/observables.json" for c in XI_DEFLECTION_CELLS],
-    output:
-        png=report(
-            "results/figures/deflection.png",
-            caption="../report/deflection.rst",
-            category="Figures",
-            subcategory="Force network",
-        ),
-        pdf="results/figures/deflection.pdf",
-    log:
-        "results/logs/figures/deflection.log",
-    conda:
-        "../envs/granular.yaml"
-    params:
-        cells=" ".join(cell_dir(*c) for c in XI_DEFLECTION_CELLS),
-        src=SRC["plot"],
-    shell:
-        "granular plot deflection --cells {params.cells} --out {output.png} > {log} 2>&1"
-
-
 rule size_equilibrate:
     """The elastic equilibrium run of the N series at (N, nu)."""
     input:
@@ -232,30 +209,9 @@ rule size_table:
         " --out-size {output.table} > {log} 2>&1"
 
 
-rule figure_xi_vs_n:
-    """Each estimator's xi/xi_el and lhs_p against N (box-limited labelled)."""
-    input:
-        table="results/tables/xi_vs_n.csv",
-    output:
-        png=report(
-            "results/figures/xi_vs_n.png",
-            caption="../report/xi_vs_n.rst",
-            category="Figures",
-            subcategory="Force network",
-        ),
-        pdf="results/figures/xi_vs_n.pdf",
-    log:
-        "results/logs/figures/xi_vs_n.log",
-    conda:
-        "../envs/granular.yaml"
-    params:
-        src=SRC["plot"],
-    shell:
-        "granular plot xi_vs_n --size {input.table} --out {output.png} > {log} 2>&1"
+# its figures deflection and xi_vs_n are rows of FIGURE_TABLE (rules/figures.smk)
 
 
 localrules:
     collapse_stats,
-    figure_deflection,
     size_table,
-    figure_xi_vs_n,
