@@ -14,6 +14,8 @@ Per-step series (SPEC 3), from the pre-step state and the step's impulses:
 - ``dissipated = -sum_a P_a (u_n-_a + u_n+_a) / 2``: the exact kinetic-energy change of the
   step's impulses, measured on relative velocities (so the shear work done through the
   Lees–Edwards images is not counted as dissipation).
+- ``complementarity``: ``|min(P/mu, W P + q)|_inf / v_ref`` of the step's answer, and the
+  near-pair rounds of the solve (``granular.sim.solver``).
 """
 
 from __future__ import annotations
@@ -121,16 +123,21 @@ def _contact_sums(C, nc, vx, vy, dt, e, pairP, pairAge):
     Sets each candidate's ``C.age``: the consecutive steps up to and including this one with
     P > 0 (1 + the pair's previous age if P > 0, else 0), and stores it in ``pairAge``.
     Also stores each candidate's impulse in ``pairP`` (zero elsewhere): the next step's warm
-    start and persistence reference. Returns ``(s, bc, diss, ncont, npers, ncoll)`` with
-    ``s, bc`` arrays (3,) of ``sum n n dist F`` (xx, yy, xy) (module docstring).
+    start and persistence reference. Returns ``(sxx, syy, sxy, bxx, byy, bxy, diss, ncont,
+    npers, ncoll)``: ``s, b`` the sums ``sum n n dist F`` of the static and collisional
+    stresses (module docstring).
     """
     for a in range(nc):
         C.age[a] = pairAge[C.pair[a]] + 1 if C.P[a] > 0.0 else 0
     for k in range(pairP.shape[0]):
         pairP[k] = 0.0
         pairAge[k] = 0
-    s = np.zeros(3)
-    bc = np.zeros(3)
+    sxx = 0.0
+    syy = 0.0
+    sxy = 0.0
+    bxx = 0.0
+    byy = 0.0
+    bxy = 0.0
     diss = 0.0
     ncont = 0
     npers = 0
@@ -148,20 +155,20 @@ def _contact_sums(C, nc, vx, vy, dt, e, pairP, pairAge):
             unp = (vx[j] + C.gimg[a] - vx[i]) * nx + (vy[j] - vy[i]) * ny
             diss -= 0.5 * p * (un + unp)
             f = p / dt * C.dist[a]
-            s[0] += f * nx * nx
-            s[1] += f * ny * ny
-            s[2] += f * nx * ny
+            sxx += f * nx * nx
+            syy += f * ny * ny
+            sxy += f * nx * ny
             approach = -un if un < 0.0 else 0.0
             fb = (1.0 + e) * C.mu[a] * approach / dt * C.dist[a]
-            bc[0] += fb * nx * nx
-            bc[1] += fb * ny * ny
-            bc[2] += fb * nx * ny
+            bxx += fb * nx * nx
+            byy += fb * ny * ny
+            bxy += fb * nx * ny
             ncont += 1
             if C.Pprev[a] > 0.0:
                 npers += 1
             if un < 0.0:
                 ncoll += 1
-    return s, bc, diss, ncont, npers, ncoll
+    return sxx, syy, sxy, bxx, byy, bxy, diss, ncont, npers, ncoll
 
 
 @njit(cache=True)
@@ -280,15 +287,20 @@ def run_steps(
             omega,
         )  # fmt: skip
         comp = complementarity(C, nc, nn, vx, vy, shear_rate, L, dt, vref)
-        s, bc, diss, ncont, npers, ncoll = _contact_sums(C, nc, vx, vy, dt, e, pairP, pairAge)
+        sxx, syy, sxy, bxx, byy, bxy, diss, ncont, npers, ncoll = _contact_sums(
+            C, nc, vx, vy, dt, e, pairP, pairAge
+        )
         if sample_first and it == 0:
             sample = _sample_contacts(C, nc, ncont, vx, vy, dt, e)
 
         ser_f[it, SF_T] = t
         ser_f[it, SF_TEMP] = temp
-        for c in range(3):
-            ser_f[it, SF_S + c] = s[c] / V
-            ser_f[it, SF_BC + c] = bc[c] / V
+        ser_f[it, SF_S] = sxx / V
+        ser_f[it, SF_S + 1] = syy / V
+        ser_f[it, SF_S + 2] = sxy / V
+        ser_f[it, SF_BC] = bxx / V
+        ser_f[it, SF_BC + 1] = byy / V
+        ser_f[it, SF_BC + 2] = bxy / V
         ser_f[it, SF_KIN] = kxx / V
         ser_f[it, SF_KIN + 1] = kyy / V
         ser_f[it, SF_KIN + 2] = kxy / V

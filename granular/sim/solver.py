@@ -39,7 +39,11 @@ counted and its leftover violations show in the complementarity residual.
 **Sweep residual** (the stopping test, dimensionless): ``max(max_a |dP_a| / mu_a / v_ref,
 max_a |dP_a| / mean_a P_a)`` over a cluster's contacts — the largest velocity-law violation
 corrected by the sweep relative to the typical approach speed ``v_ref``, and the largest
-impulse change relative to the cluster's mean impulse. It is evaluated on every
+impulse change relative to the cluster's mean impulse. ``v_ref`` (per step, computed by
+``granular.sim.engine._reference_speed`` before the solve) is the root-mean-square of
+``u_n-`` over the step's candidates from :func:`find_candidates` that approach
+(``u_n- < 0``), floored at ``1e-6 (sqrt(T) + gamma_dot d_mean)`` (T the pre-step granular
+temperature) for a step with no approaching candidate. It is evaluated on every
 ``CHECK_EVERY``-th sweep (and the last one allowed); the sweeps between run without
 bookkeeping.
 
@@ -445,8 +449,23 @@ def _solve_listed(C, m, vx, vy, inv_m, tol, max_sweeps, vref, by_cluster, omega,
             s1 += 1
         if s1 - s0 == 1 and by_cluster:
             # isolated binary collision: one exact update is the closed-form solution
-            _sweeps(order, s0, s1, ci, cj, cnx, cny, cgimg, cmu, cb, cP, vx, vy, inv_m, tol, 1,
-                    vref, 1.0, 1)  # fmt: skip
+            # (written out: a call with a dozen array arguments costs more than the update)
+            a = order[s0]
+            i = ci[a]
+            j = cj[a]
+            nx = cnx[a]
+            ny = cny[a]
+            un = (vx[j] + cgimg[a] - vx[i]) * nx + (vy[j] - vy[i]) * ny
+            p_new = cP[a] - cmu[a] * (un + cb[a])
+            if p_new < 0.0:
+                p_new = 0.0
+            dp = p_new - cP[a]
+            if dp != 0.0:
+                cP[a] = p_new
+                vx[i] -= dp * nx * inv_m[i]
+                vy[i] -= dp * ny * inv_m[i]
+                vx[j] += dp * nx * inv_m[j]
+                vy[j] += dp * ny * inv_m[j]
             it, res, ok = 1, 0.0, True
         else:
             # over-relaxation pays only on large (dense, percolating) clusters
