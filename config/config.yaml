@@ -14,6 +14,7 @@
 # Every number is written with a decimal point or an exponent with a dot (1.0e-4): YAML reads
 # a bare 1e-4 as a string, which the schema refuses.
 
+results_dir: results  # root of every output path (quick.yaml: results/quick)
 n_grains: 500        # N of every run; cost ~ N
 seed: 0              # the first seed; further seeds are seed + 1, seed + 2, ...
 polydispersity: 0.2  # diameters uniform in [0.8, 1.2] before rescaling

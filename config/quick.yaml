@@ -1,11 +1,12 @@
 # Quick look: every table and figure of the study, coarse, in minutes on 2 cores.
 #   snakemake -j2 --configfile config/quick.yaml
 # Snakemake merges this file over config/config.yaml (the workflow's configfile): every
-# section below is given in full, and lists replace the default lists. Results go to the
-# same results/ tree; use a separate working copy or `--directory` to keep both.
+# section below is given in full, and lists replace the default lists. Results go to their
+# own tree, results/quick/, so a quick run never mixes its cells with the study's.
 # Three dt per cell and three seeds in the dense cells, as in the study, so convergence.csv
 # and every table of the converged study are drawn too (their numbers are not converged).
 
+results_dir: results/quick
 n_grains: 200
 seed: 0
 polydispersity: 0.2

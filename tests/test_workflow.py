@@ -229,6 +229,24 @@ def test_noncanonical_wildcard_is_refused(tmp_path):
 
 
 @needs_snakemake
+def test_results_dir_separates_trees(tmp_path):
+    """The quick config writes every output under its own results_dir (issue 15), and a
+    results_dir given on the command line moves the whole default study."""
+    wd = workdir(tmp_path)
+    for args, root in (
+        (("--configfile", "config/quick.yaml"), "results/quick/"),
+        (("--config", "results_dir=elsewhere/run1"), "elsewhere/run1/"),
+    ):
+        r = snakemake(wd, "-n", "--summary", *args)
+        assert r.returncode == 0, (r.stdout + r.stderr)[-2000:]
+        rows = [line.split("\t") for line in r.stdout.splitlines() if "\t" in line]
+        paths = [row[0] for row in rows if row[0] != "output_file"]
+        assert len(paths) > 20, r.stdout[-2000:]
+        outside = [p for p in paths if not p.startswith(root)]
+        assert not outside, outside[:5]
+
+
+@needs_snakemake
 def test_lint_is_clean(tmp_path):
     wd = workdir(tmp_path)
     r = snakemake(wd, "--lint")

@@ -9,22 +9,22 @@ rule collect:
         eq=[f"{eq_dir(nu)}/observables.json" for nu in NU_VALUES],
     output:
         observables=report(
-            "results/tables/observables.csv",
+            results_path("tables/observables.csv"),
             caption="../report/observables.rst",
             category="Tables",
         ),
         collapse=report(
-            "results/tables/collapse.csv",
+            results_path("tables/collapse.csv"),
             caption="../report/collapse_table.rst",
             category="Tables",
         ),
         equilibrium=report(
-            "results/tables/equilibrium.csv",
+            results_path("tables/equilibrium.csv"),
             caption="../report/equilibrium.rst",
             category="Tables",
         ),
     log:
-        "results/logs/collect.log",
+        results_path("logs/collect.log"),
     conda:
         "../envs/granular.yaml"
     params:

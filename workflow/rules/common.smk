@@ -15,6 +15,15 @@ from snakemake.utils import validate
 
 validate(config, schema="../schemas/config.schema.yaml")
 
+# the root of every output path (config key results_dir): the quick config writes its own
+# tree, so a quick run never mixes its cells with the study's
+RESULTS = config["results_dir"].rstrip("/")
+
+
+def results_path(rel):
+    """``rel`` under the results tree (wildcards such as ``{e}`` pass through untouched)."""
+    return f"{RESULTS}/{rel}"
+
 
 # ---------------------------------------------------------------- wildcard values -----------
 # fmt: the canonical text of a number in a path, 0.7 not 0.70, 0 not 0.0 (granular.study.plan)
@@ -62,19 +71,19 @@ SEED_RUNS = PLAN.seed_runs
 
 
 def cell_dir(e, nu, dt):
-    return f"results/cells/e={fmt(e)}/nu={fmt(nu)}/dt={fmt(dt)}"
+    return f"{RESULTS}/cells/e={fmt(e)}/nu={fmt(nu)}/dt={fmt(dt)}"
 
 
 def seed_dir(e, nu, dt, seed):
-    return f"results/seeds/e={fmt(e)}/nu={fmt(nu)}/dt={fmt(dt)}/seed={int(seed)}"
+    return f"{RESULTS}/seeds/e={fmt(e)}/nu={fmt(nu)}/dt={fmt(dt)}/seed={int(seed)}"
 
 
 def eq_dir(nu):
-    return f"results/equilibrium/nu={fmt(nu)}"
+    return f"{RESULTS}/equilibrium/nu={fmt(nu)}"
 
 
 def sweep_dir(e, nu, dt, tol):
-    return f"results/speed_vs_error/cells/e={fmt(e)}/nu={fmt(nu)}/dt={fmt(dt)}/tol={fmt(tol)}"
+    return f"{RESULTS}/speed_vs_error/cells/e={fmt(e)}/nu={fmt(nu)}/dt={fmt(dt)}/tol={fmt(tol)}"
 
 
 SWEEP_POINTS = PLAN.sweep_points()
@@ -219,23 +228,23 @@ def opt(flag, value):
 
 # the converged study's tables (granular collect --runs, rule convergence)
 CONVERGENCE_TABLES = {
-    "convergence": "results/tables/convergence.csv",
-    "points": "results/tables/convergence_points.csv",
-    "seeds": "results/tables/seed_consistency.csv",
-    "dt_bias": "results/tables/dt_bias.csv",
-    "collapse_limit": "results/tables/collapse_limit.csv",
+    "convergence": results_path("tables/convergence.csv"),
+    "points": results_path("tables/convergence_points.csv"),
+    "seeds": results_path("tables/seed_consistency.csv"),
+    "dt_bias": results_path("tables/dt_bias.csv"),
+    "collapse_limit": results_path("tables/collapse_limit.csv"),
 }
 
 
 def study_targets():
     """Everything ``snakemake`` builds by default: every table and every figure."""
     out = [
-        "results/tables/observables.csv",
-        "results/tables/collapse.csv",
-        "results/tables/equilibrium.csv",
-        "results/tables/speed_vs_error.csv",
+        results_path("tables/observables.csv"),
+        results_path("tables/collapse.csv"),
+        results_path("tables/equilibrium.csv"),
+        results_path("tables/speed_vs_error.csv"),
         *CONVERGENCE_TABLES.values(),
     ]
     for name in FIGURES:
-        out += [f"results/figures/{name}.png", f"results/figures/{name}.pdf"]
+        out += [f"{RESULTS}/figures/{name}.png", f"{RESULTS}/figures/{name}.pdf"]
     return out

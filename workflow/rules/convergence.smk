@@ -13,16 +13,20 @@ rule reduce_seed:
     """Observables of a further seed of a sheared cell, against the elastic run at its nu."""
     input:
         canonical,
-        run="results/seeds/e={e}/nu={nu}/dt={dt}/seed={seed}/run.json",
-        series="results/seeds/e={e}/nu={nu}/dt={dt}/seed={seed}/series.parquet",
-        contacts="results/seeds/e={e}/nu={nu}/dt={dt}/seed={seed}/contacts.parquet",
-        grains="results/seeds/e={e}/nu={nu}/dt={dt}/seed={seed}/grains.parquet",
-        eq="results/equilibrium/nu={nu}/observables.json",
+        run=results_path("seeds/e={e}/nu={nu}/dt={dt}/seed={seed}/run.json"),
+        series=results_path("seeds/e={e}/nu={nu}/dt={dt}/seed={seed}/series.parquet"),
+        contacts=results_path(
+            "seeds/e={e}/nu={nu}/dt={dt}/seed={seed}/contacts.parquet"
+        ),
+        grains=results_path("seeds/e={e}/nu={nu}/dt={dt}/seed={seed}/grains.parquet"),
+        eq=results_path("equilibrium/nu={nu}/observables.json"),
     output:
-        obs="results/seeds/e={e}/nu={nu}/dt={dt}/seed={seed}/observables.json",
-        dist="results/seeds/e={e}/nu={nu}/dt={dt}/seed={seed}/observables.distributions.json",
+        obs=results_path("seeds/e={e}/nu={nu}/dt={dt}/seed={seed}/observables.json"),
+        dist=results_path(
+            "seeds/e={e}/nu={nu}/dt={dt}/seed={seed}/observables.distributions.json"
+        ),
     log:
-        "results/logs/reduce_seed/e={e}/nu={nu}/dt={dt}/seed={seed}.log",
+        results_path("logs/reduce_seed/e={e}/nu={nu}/dt={dt}/seed={seed}.log"),
     conda:
         "../envs/granular.yaml"
     threads: 1
@@ -66,7 +70,7 @@ rule convergence:
         ),
         collapse_limit=CONVERGENCE_TABLES["collapse_limit"],
     log:
-        "results/logs/convergence.log",
+        results_path("logs/convergence.log"),
     conda:
         "../envs/granular.yaml"
     params:

@@ -11,7 +11,7 @@ from granular.contracts import XI_FIGURES
 
 POLAR = nearest_cell(FIGS["polar_cell"]["e"], FIGS["polar_cell"]["nu"])
 POLAR_DIR = cell_dir(*POLAR)
-TABLES = "results/tables"
+TABLES = results_path("tables")
 
 
 _STRESS_OPTIONS = (
@@ -155,14 +155,14 @@ rule figure:
         lambda wc: FIGURE_TABLE[wc.figure]["inputs"],
     output:
         png=report(
-            "results/figures/{figure}.png",
+            results_path("figures/{figure}.png"),
             caption="../report/figure.rst",
             category="Figures",
             subcategory=lambda wc: FIGURE_TABLE[wc.figure]["subcategory"],
         ),
-        pdf="results/figures/{figure}.pdf",
+        pdf=results_path("figures/{figure}.pdf"),
     log:
-        "results/logs/figures/{figure}.log",
+        results_path("logs/figures/{figure}.log"),
     wildcard_constraints:
         figure="|".join(FIGURE_TABLE),
     conda:

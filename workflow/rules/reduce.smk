@@ -7,16 +7,16 @@ rule reduce_equilibrium:
     """Observables of the elastic run at nu: omega, chi, chi_virial, xi_el_corr."""
     input:
         canonical,
-        run="results/equilibrium/nu={nu}/run.json",
-        series="results/equilibrium/nu={nu}/series.parquet",
-        contacts="results/equilibrium/nu={nu}/contacts.parquet",
-        grains="results/equilibrium/nu={nu}/grains.parquet",
+        run=results_path("equilibrium/nu={nu}/run.json"),
+        series=results_path("equilibrium/nu={nu}/series.parquet"),
+        contacts=results_path("equilibrium/nu={nu}/contacts.parquet"),
+        grains=results_path("equilibrium/nu={nu}/grains.parquet"),
     output:
-        "results/equilibrium/nu={nu}/observables.json",
+        results_path("equilibrium/nu={nu}/observables.json"),
     log:
-        "results/logs/reduce_equilibrium/nu={nu}.log",
+        results_path("logs/reduce_equilibrium/nu={nu}.log"),
     benchmark:
-        "results/benchmarks/reduce_equilibrium/nu={nu}.tsv"
+        results_path("benchmarks/reduce_equilibrium/nu={nu}.tsv")
     conda:
         "../envs/granular.yaml"
     threads: 1
@@ -36,18 +36,18 @@ rule reduce:
     """Observables of one sheared cell (SPEC 8 keys, each with its `_err`)."""
     input:
         canonical,
-        run="results/cells/e={e}/nu={nu}/dt={dt}/run.json",
-        series="results/cells/e={e}/nu={nu}/dt={dt}/series.parquet",
-        contacts="results/cells/e={e}/nu={nu}/dt={dt}/contacts.parquet",
-        grains="results/cells/e={e}/nu={nu}/dt={dt}/grains.parquet",
-        eq="results/equilibrium/nu={nu}/observables.json",
+        run=results_path("cells/e={e}/nu={nu}/dt={dt}/run.json"),
+        series=results_path("cells/e={e}/nu={nu}/dt={dt}/series.parquet"),
+        contacts=results_path("cells/e={e}/nu={nu}/dt={dt}/contacts.parquet"),
+        grains=results_path("cells/e={e}/nu={nu}/dt={dt}/grains.parquet"),
+        eq=results_path("equilibrium/nu={nu}/observables.json"),
     output:
-        obs="results/cells/e={e}/nu={nu}/dt={dt}/observables.json",
-        dist="results/cells/e={e}/nu={nu}/dt={dt}/observables.distributions.json",
+        obs=results_path("cells/e={e}/nu={nu}/dt={dt}/observables.json"),
+        dist=results_path("cells/e={e}/nu={nu}/dt={dt}/observables.distributions.json"),
     log:
-        "results/logs/reduce/e={e}/nu={nu}/dt={dt}.log",
+        results_path("logs/reduce/e={e}/nu={nu}/dt={dt}.log"),
     benchmark:
-        "results/benchmarks/reduce/e={e}/nu={nu}/dt={dt}.tsv"
+        results_path("benchmarks/reduce/e={e}/nu={nu}/dt={dt}.tsv")
     conda:
         "../envs/granular.yaml"
     threads: 1

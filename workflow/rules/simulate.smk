@@ -19,14 +19,14 @@ rule simulate:
     input:
         canonical,
     output:
-        run="results/cells/e={e}/nu={nu}/dt={dt}/run.json",
-        series="results/cells/e={e}/nu={nu}/dt={dt}/series.parquet",
-        contacts="results/cells/e={e}/nu={nu}/dt={dt}/contacts.parquet",
-        grains="results/cells/e={e}/nu={nu}/dt={dt}/grains.parquet",
+        run=results_path("cells/e={e}/nu={nu}/dt={dt}/run.json"),
+        series=results_path("cells/e={e}/nu={nu}/dt={dt}/series.parquet"),
+        contacts=results_path("cells/e={e}/nu={nu}/dt={dt}/contacts.parquet"),
+        grains=results_path("cells/e={e}/nu={nu}/dt={dt}/grains.parquet"),
     log:
-        "results/logs/simulate/e={e}/nu={nu}/dt={dt}.log",
+        results_path("logs/simulate/e={e}/nu={nu}/dt={dt}.log"),
     benchmark:
-        "results/benchmarks/simulate/e={e}/nu={nu}/dt={dt}.tsv"
+        results_path("benchmarks/simulate/e={e}/nu={nu}/dt={dt}.tsv")
     conda:
         "../envs/granular.yaml"
     threads: config["threads"]
@@ -56,14 +56,16 @@ rule simulate_seed:
     input:
         canonical,
     output:
-        run="results/seeds/e={e}/nu={nu}/dt={dt}/seed={seed}/run.json",
-        series="results/seeds/e={e}/nu={nu}/dt={dt}/seed={seed}/series.parquet",
-        contacts="results/seeds/e={e}/nu={nu}/dt={dt}/seed={seed}/contacts.parquet",
-        grains="results/seeds/e={e}/nu={nu}/dt={dt}/seed={seed}/grains.parquet",
+        run=results_path("seeds/e={e}/nu={nu}/dt={dt}/seed={seed}/run.json"),
+        series=results_path("seeds/e={e}/nu={nu}/dt={dt}/seed={seed}/series.parquet"),
+        contacts=results_path(
+            "seeds/e={e}/nu={nu}/dt={dt}/seed={seed}/contacts.parquet"
+        ),
+        grains=results_path("seeds/e={e}/nu={nu}/dt={dt}/seed={seed}/grains.parquet"),
     log:
-        "results/logs/simulate_seed/e={e}/nu={nu}/dt={dt}/seed={seed}.log",
+        results_path("logs/simulate_seed/e={e}/nu={nu}/dt={dt}/seed={seed}.log"),
     benchmark:
-        "results/benchmarks/simulate_seed/e={e}/nu={nu}/dt={dt}/seed={seed}.tsv"
+        results_path("benchmarks/simulate_seed/e={e}/nu={nu}/dt={dt}/seed={seed}.tsv")
     conda:
         "../envs/granular.yaml"
     threads: config["threads"]
@@ -92,14 +94,14 @@ rule equilibrate:
     input:
         canonical,
     output:
-        run="results/equilibrium/nu={nu}/run.json",
-        series="results/equilibrium/nu={nu}/series.parquet",
-        contacts="results/equilibrium/nu={nu}/contacts.parquet",
-        grains="results/equilibrium/nu={nu}/grains.parquet",
+        run=results_path("equilibrium/nu={nu}/run.json"),
+        series=results_path("equilibrium/nu={nu}/series.parquet"),
+        contacts=results_path("equilibrium/nu={nu}/contacts.parquet"),
+        grains=results_path("equilibrium/nu={nu}/grains.parquet"),
     log:
-        "results/logs/equilibrate/nu={nu}.log",
+        results_path("logs/equilibrate/nu={nu}.log"),
     benchmark:
-        "results/benchmarks/equilibrate/nu={nu}.tsv"
+        results_path("benchmarks/equilibrate/nu={nu}.tsv")
     conda:
         "../envs/granular.yaml"
     threads: config["threads"]

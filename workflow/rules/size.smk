@@ -26,13 +26,13 @@ rule collapse_stats:
         cells=[f"{cell_dir(*c)}/observables.json" for c in CELLS],
     output:
         stats=report(
-            "results/tables/collapse_stats.csv",
+            results_path("tables/collapse_stats.csv"),
             caption="../report/collapse_stats.rst",
             category="Tables",
         ),
-        obs=temp("results/tables/.collapse_stats.observables.csv"),
+        obs=temp(results_path("tables/.collapse_stats.observables.csv")),
     log:
-        "results/logs/collapse_stats.log",
+        results_path("logs/collapse_stats.log"),
     conda:
         "../envs/granular.yaml"
     params:
@@ -49,14 +49,14 @@ rule size_equilibrate:
     input:
         canonical,
     output:
-        run="results/size/N={n}/equilibrium/nu={nu}/run.json",
-        series="results/size/N={n}/equilibrium/nu={nu}/series.parquet",
-        contacts="results/size/N={n}/equilibrium/nu={nu}/contacts.parquet",
-        grains="results/size/N={n}/equilibrium/nu={nu}/grains.parquet",
+        run=results_path("size/N={n}/equilibrium/nu={nu}/run.json"),
+        series=results_path("size/N={n}/equilibrium/nu={nu}/series.parquet"),
+        contacts=results_path("size/N={n}/equilibrium/nu={nu}/contacts.parquet"),
+        grains=results_path("size/N={n}/equilibrium/nu={nu}/grains.parquet"),
     log:
-        "results/logs/size_equilibrate/N={n}/nu={nu}.log",
+        results_path("logs/size_equilibrate/N={n}/nu={nu}.log"),
     benchmark:
-        "results/benchmarks/size_equilibrate/N={n}/nu={nu}.tsv"
+        results_path("benchmarks/size_equilibrate/N={n}/nu={nu}.tsv")
     conda:
         "../envs/granular.yaml"
     threads: config["threads"]
@@ -93,14 +93,14 @@ rule size_simulate:
     input:
         canonical,
     output:
-        run="results/size/N={n}/e={e}/nu={nu}/dt={dt}/run.json",
-        series="results/size/N={n}/e={e}/nu={nu}/dt={dt}/series.parquet",
-        contacts="results/size/N={n}/e={e}/nu={nu}/dt={dt}/contacts.parquet",
-        grains="results/size/N={n}/e={e}/nu={nu}/dt={dt}/grains.parquet",
+        run=results_path("size/N={n}/e={e}/nu={nu}/dt={dt}/run.json"),
+        series=results_path("size/N={n}/e={e}/nu={nu}/dt={dt}/series.parquet"),
+        contacts=results_path("size/N={n}/e={e}/nu={nu}/dt={dt}/contacts.parquet"),
+        grains=results_path("size/N={n}/e={e}/nu={nu}/dt={dt}/grains.parquet"),
     log:
-        "results/logs/size_simulate/N={n}/e={e}/nu={nu}/dt={dt}.log",
+        results_path("logs/size_simulate/N={n}/e={e}/nu={nu}/dt={dt}.log"),
     benchmark:
-        "results/benchmarks/size_simulate/N={n}/e={e}/nu={nu}/dt={dt}.tsv"
+        results_path("benchmarks/size_simulate/N={n}/e={e}/nu={nu}/dt={dt}.tsv")
     conda:
         "../envs/granular.yaml"
     threads: config["threads"]
@@ -129,16 +129,16 @@ rule size_reduce_equilibrium:
     """Observables of an N-series equilibrium run (chi, C_v and ell at that N)."""
     input:
         canonical,
-        run="results/size/N={n}/equilibrium/nu={nu}/run.json",
-        series="results/size/N={n}/equilibrium/nu={nu}/series.parquet",
-        contacts="results/size/N={n}/equilibrium/nu={nu}/contacts.parquet",
-        grains="results/size/N={n}/equilibrium/nu={nu}/grains.parquet",
+        run=results_path("size/N={n}/equilibrium/nu={nu}/run.json"),
+        series=results_path("size/N={n}/equilibrium/nu={nu}/series.parquet"),
+        contacts=results_path("size/N={n}/equilibrium/nu={nu}/contacts.parquet"),
+        grains=results_path("size/N={n}/equilibrium/nu={nu}/grains.parquet"),
     output:
-        "results/size/N={n}/equilibrium/nu={nu}/observables.json",
+        results_path("size/N={n}/equilibrium/nu={nu}/observables.json"),
     log:
-        "results/logs/size_reduce_equilibrium/N={n}/nu={nu}.log",
+        results_path("logs/size_reduce_equilibrium/N={n}/nu={nu}.log"),
     benchmark:
-        "results/benchmarks/size_reduce_equilibrium/N={n}/nu={nu}.tsv"
+        results_path("benchmarks/size_reduce_equilibrium/N={n}/nu={nu}.tsv")
     conda:
         "../envs/granular.yaml"
     threads: 1
@@ -158,18 +158,20 @@ rule size_reduce:
     """Observables of an N-series cell, against the equilibrium run at the same N."""
     input:
         canonical,
-        run="results/size/N={n}/e={e}/nu={nu}/dt={dt}/run.json",
-        series="results/size/N={n}/e={e}/nu={nu}/dt={dt}/series.parquet",
-        contacts="results/size/N={n}/e={e}/nu={nu}/dt={dt}/contacts.parquet",
-        grains="results/size/N={n}/e={e}/nu={nu}/dt={dt}/grains.parquet",
-        eq="results/size/N={n}/equilibrium/nu={nu}/observables.json",
+        run=results_path("size/N={n}/e={e}/nu={nu}/dt={dt}/run.json"),
+        series=results_path("size/N={n}/e={e}/nu={nu}/dt={dt}/series.parquet"),
+        contacts=results_path("size/N={n}/e={e}/nu={nu}/dt={dt}/contacts.parquet"),
+        grains=results_path("size/N={n}/e={e}/nu={nu}/dt={dt}/grains.parquet"),
+        eq=results_path("size/N={n}/equilibrium/nu={nu}/observables.json"),
     output:
-        obs="results/size/N={n}/e={e}/nu={nu}/dt={dt}/observables.json",
-        dist="results/size/N={n}/e={e}/nu={nu}/dt={dt}/observables.distributions.json",
+        obs=results_path("size/N={n}/e={e}/nu={nu}/dt={dt}/observables.json"),
+        dist=results_path(
+            "size/N={n}/e={e}/nu={nu}/dt={dt}/observables.distributions.json"
+        ),
     log:
-        "results/logs/size_reduce/N={n}/e={e}/nu={nu}/dt={dt}.log",
+        results_path("logs/size_reduce/N={n}/e={e}/nu={nu}/dt={dt}.log"),
     benchmark:
-        "results/benchmarks/size_reduce/N={n}/e={e}/nu={nu}/dt={dt}.tsv"
+        results_path("benchmarks/size_reduce/N={n}/e={e}/nu={nu}/dt={dt}.tsv")
     conda:
         "../envs/granular.yaml"
     threads: 1
@@ -192,13 +194,13 @@ rule size_table:
         cells=[f"{size_dir(*r)}/observables.json" for r in SIZE_RUNS],
     output:
         table=report(
-            "results/tables/xi_vs_n.csv",
+            results_path("tables/xi_vs_n.csv"),
             caption="../report/xi_vs_n.rst",
             category="Tables",
         ),
-        obs="results/tables/size_observables.csv",
+        obs=results_path("tables/size_observables.csv"),
     log:
-        "results/logs/size_table.log",
+        results_path("logs/size_table.log"),
     conda:
         "../envs/granular.yaml"
     params:

@@ -28,11 +28,11 @@ SIZE_EXTRA = " ".join(
 
 
 def size_dir(n, e, nu):
-    return f"results/size/N={n}/e={e}/nu={nu}/dt={SIZE_DT}"
+    return f"{RESULTS}/size/N={n}/e={e}/nu={nu}/dt={SIZE_DT}"
 
 
 def size_eq_dir(n, nu):
-    return f"results/size/N={n}/equilibrium/nu={nu}"
+    return f"{RESULTS}/size/N={n}/equilibrium/nu={nu}"
 
 
 def _size_cell_runtime(wildcards, attempt):
@@ -58,13 +58,13 @@ XI_DEFLECTION_CELLS = [
 ]
 
 XI_TARGETS = [
-    "results/tables/collapse_stats.csv",
-    "results/figures/deflection.png",
-    "results/figures/deflection.pdf",
+    results_path("tables/collapse_stats.csv"),
+    results_path("figures/deflection.png"),
+    results_path("figures/deflection.pdf"),
 ]
 if SIZE_ON:
     XI_TARGETS += [
-        "results/tables/xi_vs_n.csv",
-        "results/figures/xi_vs_n.png",
-        "results/figures/xi_vs_n.pdf",
+        results_path("tables/xi_vs_n.csv"),
+        results_path("figures/xi_vs_n.png"),
+        results_path("figures/xi_vs_n.pdf"),
     ]

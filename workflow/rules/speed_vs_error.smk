@@ -9,14 +9,22 @@ rule simulate_sweep:
     input:
         canonical,
     output:
-        run="results/speed_vs_error/cells/e={e}/nu={nu}/dt={dt}/tol={tol}/run.json",
-        series="results/speed_vs_error/cells/e={e}/nu={nu}/dt={dt}/tol={tol}/series.parquet",
-        contacts="results/speed_vs_error/cells/e={e}/nu={nu}/dt={dt}/tol={tol}/contacts.parquet",
-        grains="results/speed_vs_error/cells/e={e}/nu={nu}/dt={dt}/tol={tol}/grains.parquet",
+        run=results_path(
+            "speed_vs_error/cells/e={e}/nu={nu}/dt={dt}/tol={tol}/run.json"
+        ),
+        series=results_path(
+            "speed_vs_error/cells/e={e}/nu={nu}/dt={dt}/tol={tol}/series.parquet"
+        ),
+        contacts=results_path(
+            "speed_vs_error/cells/e={e}/nu={nu}/dt={dt}/tol={tol}/contacts.parquet"
+        ),
+        grains=results_path(
+            "speed_vs_error/cells/e={e}/nu={nu}/dt={dt}/tol={tol}/grains.parquet"
+        ),
     log:
-        "results/logs/simulate_sweep/e={e}/nu={nu}/dt={dt}/tol={tol}.log",
+        results_path("logs/simulate_sweep/e={e}/nu={nu}/dt={dt}/tol={tol}.log"),
     benchmark:
-        "results/benchmarks/simulate_sweep/e={e}/nu={nu}/dt={dt}/tol={tol}.tsv"
+        results_path("benchmarks/simulate_sweep/e={e}/nu={nu}/dt={dt}/tol={tol}.tsv")
     conda:
         "../envs/granular.yaml"
     threads: config["threads"]
@@ -52,15 +60,25 @@ rule reduce_sweep:
     """Observables of one sweep run, against the elastic run at its nu."""
     input:
         canonical,
-        run="results/speed_vs_error/cells/e={e}/nu={nu}/dt={dt}/tol={tol}/run.json",
-        series="results/speed_vs_error/cells/e={e}/nu={nu}/dt={dt}/tol={tol}/series.parquet",
-        contacts="results/speed_vs_error/cells/e={e}/nu={nu}/dt={dt}/tol={tol}/contacts.parquet",
-        grains="results/speed_vs_error/cells/e={e}/nu={nu}/dt={dt}/tol={tol}/grains.parquet",
-        eq="results/equilibrium/nu={nu}/observables.json",
+        run=results_path(
+            "speed_vs_error/cells/e={e}/nu={nu}/dt={dt}/tol={tol}/run.json"
+        ),
+        series=results_path(
+            "speed_vs_error/cells/e={e}/nu={nu}/dt={dt}/tol={tol}/series.parquet"
+        ),
+        contacts=results_path(
+            "speed_vs_error/cells/e={e}/nu={nu}/dt={dt}/tol={tol}/contacts.parquet"
+        ),
+        grains=results_path(
+            "speed_vs_error/cells/e={e}/nu={nu}/dt={dt}/tol={tol}/grains.parquet"
+        ),
+        eq=results_path("equilibrium/nu={nu}/observables.json"),
     output:
-        "results/speed_vs_error/cells/e={e}/nu={nu}/dt={dt}/tol={tol}/observables.json",
+        results_path(
+            "speed_vs_error/cells/e={e}/nu={nu}/dt={dt}/tol={tol}/observables.json"
+        ),
     log:
-        "results/logs/reduce_sweep/e={e}/nu={nu}/dt={dt}/tol={tol}.log",
+        results_path("logs/reduce_sweep/e={e}/nu={nu}/dt={dt}/tol={tol}.log"),
     conda:
         "../envs/granular.yaml"
     threads: 1
@@ -84,12 +102,12 @@ rule speed_vs_error_table:
         runs=[f"{sweep_dir(*p)}/run.json" for p in SWEEP_POINTS],
     output:
         report(
-            "results/tables/speed_vs_error.csv",
+            results_path("tables/speed_vs_error.csv"),
             caption="../report/speed_vs_error_table.rst",
             category="Tables",
         ),
     log:
-        "results/logs/speed_vs_error.log",
+        results_path("logs/speed_vs_error.log"),
     conda:
         "../envs/granular.yaml"
     params:

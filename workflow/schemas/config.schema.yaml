@@ -28,6 +28,13 @@ definitions:
       type: number
       exclusiveMinimum: 0
 properties:
+  results_dir:
+    description: >-
+      root of every output path (cells, equilibrium runs, tables, figures, logs,
+      benchmarks); the quick config writes its own tree so it never mixes with the study
+    type: string
+    minLength: 1
+    default: results
   n_grains:
     description: number of grains N of every run (cost grows like N)
     type: integer
