@@ -43,9 +43,9 @@ impulse change relative to the cluster's mean impulse. ``v_ref`` (per step, comp
 ``granular.sim.engine._reference_speed`` before the solve) is the root-mean-square of
 ``u_n-`` over the step's candidates from :func:`find_candidates` that approach
 (``u_n- < 0``), floored at ``1e-6 (sqrt(T) + gamma_dot d_mean)`` (T the pre-step granular
-temperature) for a step with no approaching candidate. It is evaluated on every
-``CHECK_EVERY``-th sweep (and the last one allowed); the sweeps between run without
-bookkeeping.
+temperature) for a step with no approaching candidate. On clusters of at least
+``SOR_MIN_CLUSTER`` contacts it is evaluated on every ``CHECK_EVERY``-th sweep (and the
+last one allowed; the sweeps between run without bookkeeping), on smaller ones every sweep.
 
 **Complementarity residual** (:func:`complementarity`, recorded per step, a statement about
 the answer rather than about the last sweep): with the Delassus operator ``W = H M^-1 H^T``
@@ -74,7 +74,7 @@ SOR_MIN_CLUSTER = 32
 ROUND_SWEEPS = 4
 # near-pair rounds per step before giving up (counted in the series: ``near_capped``)
 ROUND_CAP = 200
-# the sweep residual is evaluated on every CHECK_EVERY-th sweep
+# the sweep residual of a large cluster is evaluated on every CHECK_EVERY-th sweep
 CHECK_EVERY = 4
 
 #: Candidate contacts of one step (structure of arrays, ``cap`` entries unless noted).
@@ -468,10 +468,13 @@ def _solve_listed(C, m, vx, vy, inv_m, tol, max_sweeps, vref, by_cluster, omega,
                 vy[j] += dp * ny * inv_m[j]
             it, res, ok = 1, 0.0, True
         else:
-            # over-relaxation pays only on large (dense, percolating) clusters
-            om = omega if s1 - s0 >= SOR_MIN_CLUSTER else 1.0
+            # over-relaxation and sparse residual checks pay only on large (dense,
+            # percolating) clusters; a small one often converges in 2-3 sweeps
+            big = s1 - s0 >= SOR_MIN_CLUSTER
+            om = omega if big else 1.0
             it, res, ok = _sweeps(order, s0, s1, ci, cj, cnx, cny, cgimg, cmu, cb, cP, vx, vy,
-                                  inv_m, tol, max_sweeps, vref, om, check)  # fmt: skip
+                                  inv_m, tol, max_sweeps, vref, om,
+                                  check if big else 1)  # fmt: skip
         updates += it * (s1 - s0)
         if it > max_it:
             max_it = it
