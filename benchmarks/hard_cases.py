@@ -4,7 +4,7 @@ Each case runs ``granular simulate`` through the Python API and reports the maxi
 (relative to d), the unconverged-step count, the temperature's range over the steady state,
 the largest mean peculiar velocity of a horizontal slab (relative to gamma_dot L / 2: a
 drifting or banded velocity profile shows here), the stresses, and the wall time. The slow
-tests in ``tests/test_hard_cases.py`` assert the bounds on the same cases.
+tests in ``tests/validation/test_hard_cases.py`` assert the bounds on the same cases.
 
     python benchmarks/hard_cases.py [--only NAME ...] [--markdown]
 """

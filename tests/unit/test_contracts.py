@@ -26,7 +26,7 @@ from granular.sim.run import _series_columns
 from granular.study import collect
 from granular.tables import SCHEMAS, SERIES
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _reduce(directory, *extra):

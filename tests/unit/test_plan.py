@@ -11,7 +11,7 @@ import pytest
 
 from granular.study.plan import Plan, fmt, load_config, merge
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 CFG = {
     "n_grains": 1000,

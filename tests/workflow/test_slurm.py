@@ -1,12 +1,12 @@
 """The study on a real SLURM scheduler (issue 7): a one-node cluster on loopback
-(tests/slurm_cluster.py) runs the tiny study of tests/test_workflow.py through
+(tests/helpers/slurm_cluster.py) runs the tiny study of tests/workflow/test_workflow.py through
 ``profiles/slurm``, and every simulation and reduction equals a local run of the same
 config bit for bit (one thread, same seed and parameters: the engine is deterministic).
 
 Slow (a few minutes) and needs root, slurm-wlm, munge and snakemake-executor-plugin-slurm;
 skipped with the reason otherwise. Run by .ci/slurm:
 
-    python3 -m pytest -m slurm tests/test_slurm.py
+    python3 -m pytest -m slurm tests/workflow/test_slurm.py
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-sys.path.insert(0, str(Path(__file__).parent))
+sys.path.insert(0, str(Path(__file__).parent))  # test_workflow, beside this file
 
 import slurm_cluster  # noqa: E402
 from test_workflow import (  # noqa: E402

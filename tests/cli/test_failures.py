@@ -59,7 +59,7 @@ def test_stalled_solver_stops_the_run(tmp_path, monkeypatch):
 
 def test_large_dt_is_flagged(tmp_path):
     """dt = 0.02 moves grains by more than 5 % of d per step (but stays within the Verlet
-    skin, see tests/test_bad_input.py for the refusal beyond it): warned, said in run.json."""
+    skin, see tests/cli/test_bad_input.py for the refusal beyond it): warned, said in run.json."""
     run = simulate(_params(dt=0.02, strain=2.0, transient=0.5), tmp_path, log=DEVNULL)
     assert any("per step" in w for w in run["warnings"])
     assert json.loads((tmp_path / "run.json").read_text())["warnings"] == run["warnings"]

@@ -1,8 +1,8 @@
-"""A one-node SLURM cluster on loopback, for tests/test_slurm.py and for trying the
+"""A one-node SLURM cluster on loopback, for tests/workflow/test_slurm.py and for trying the
 ``profiles/slurm`` profile by hand.
 
-    python3 tests/slurm_cluster.py start DIR    # then: export SLURM_CONF=DIR/slurm.conf
-    python3 tests/slurm_cluster.py stop DIR
+    python3 tests/helpers/slurm_cluster.py start DIR    # then: export SLURM_CONF=DIR/slurm.conf
+    python3 tests/helpers/slurm_cluster.py stop DIR
 
 Everything lives under DIR: a private munge key and socket, ``slurm.conf``, state, spool,
 logs and pid files. ``munged`` runs as the munge user; ``slurmctld`` and ``slurmd`` run as
@@ -111,7 +111,7 @@ def write_conf(d: Path) -> Path:
     host = socket.gethostname().split(".")[0]
     node = f"CPUs={_cpus()} RealMemory={_real_memory_mb()}"
     conf = f"""\
-# one-node SLURM on loopback, written by tests/slurm_cluster.py
+# one-node SLURM on loopback, written by tests/helpers/slurm_cluster.py
 ClusterName=granular-test
 SlurmctldHost={host}(127.0.0.1)
 SlurmctldPort={_free_port()}

@@ -455,8 +455,7 @@ def test_reduce_out_is_a_directory_leaves_nothing(two_runs, tmp_path):
 
 
 def test_reduce_prints_its_warnings(tmp_path):
-    sys.path.insert(0, os.path.dirname(__file__))
-    import reduce_fixtures as rf
+    import reduce_fixtures as rf  # tests/helpers (pyproject: pythonpath)
 
     rf.write_cell(tmp_path / "cell", n_steps=200, transient=20)
     r = cli("reduce", tmp_path / "cell", timeout=600)

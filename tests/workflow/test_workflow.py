@@ -19,9 +19,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-sys.path.insert(0, str(Path(__file__).parent))
+sys.path.insert(0, str(Path(__file__).parent))  # test_workflow, beside this file
 
-from _synthetic import write_cells  # noqa: E402
+from synthetic import write_cells  # noqa: E402
 
 from granular.contracts import FIGURES  # noqa: E402
 from granular.errors import UserError  # noqa: E402
@@ -30,7 +30,7 @@ from granular.study import figures as gf  # noqa: E402
 from granular.study.speed_vs_error import COLUMNS as SVE_COLUMNS  # noqa: E402
 from granular.study.speed_vs_error import speed_vs_error_table  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 SNAKEMAKE = shutil.which("snakemake")
 SNAKEFMT = shutil.which("snakefmt")
 
@@ -270,7 +270,7 @@ def test_snakefmt_check():
 # ---------------------------------------------------------------- collect ------------------
 
 
-# the force-network model's sums and rhs: tests/test_force_network.py
+# the force-network model's sums and rhs: tests/unit/test_force_network.py
 
 
 def test_collect_tables(tmp_path):
