@@ -25,6 +25,8 @@ rule collect:
         ),
     log:
         results_path("logs/collect.log"),
+    benchmark:
+        results_path("benchmarks/collect.tsv")
     conda:
         "../envs/granular.yaml"
     params:

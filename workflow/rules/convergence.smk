@@ -27,6 +27,8 @@ rule reduce_seed:
         ),
     log:
         results_path("logs/reduce_seed/e={e}/nu={nu}/dt={dt}/seed={seed}.log"),
+    benchmark:
+        results_path("benchmarks/reduce_seed/e={e}/nu={nu}/dt={dt}/seed={seed}.tsv")
     conda:
         "../envs/granular.yaml"
     threads: 1
@@ -71,6 +73,8 @@ rule convergence:
         collapse_limit=CONVERGENCE_TABLES["collapse_limit"],
     log:
         results_path("logs/convergence.log"),
+    benchmark:
+        results_path("benchmarks/convergence.tsv")
     conda:
         "../envs/granular.yaml"
     params:

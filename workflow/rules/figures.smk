@@ -163,6 +163,8 @@ rule figure:
         pdf=results_path("figures/{figure}.pdf"),
     log:
         results_path("logs/figures/{figure}.log"),
+    benchmark:
+        results_path("benchmarks/figures/{figure}.tsv")
     wildcard_constraints:
         figure="|".join(FIGURE_TABLE),
     conda:

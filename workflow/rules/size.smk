@@ -33,6 +33,8 @@ rule collapse_stats:
         obs=temp(results_path("tables/.collapse_stats.observables.csv")),
     log:
         results_path("logs/collapse_stats.log"),
+    benchmark:
+        results_path("benchmarks/collapse_stats.tsv")
     conda:
         "../envs/granular.yaml"
     params:
@@ -201,6 +203,8 @@ rule size_table:
         obs=results_path("tables/size_observables.csv"),
     log:
         results_path("logs/size_table.log"),
+    benchmark:
+        results_path("benchmarks/size_table.tsv")
     conda:
         "../envs/granular.yaml"
     params:

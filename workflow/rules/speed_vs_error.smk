@@ -79,6 +79,8 @@ rule reduce_sweep:
         ),
     log:
         results_path("logs/reduce_sweep/e={e}/nu={nu}/dt={dt}/tol={tol}.log"),
+    benchmark:
+        results_path("benchmarks/reduce_sweep/e={e}/nu={nu}/dt={dt}/tol={tol}.tsv")
     conda:
         "../envs/granular.yaml"
     threads: 1
@@ -108,6 +110,8 @@ rule speed_vs_error_table:
         ),
     log:
         results_path("logs/speed_vs_error.log"),
+    benchmark:
+        results_path("benchmarks/speed_vs_error.tsv")
     conda:
         "../envs/granular.yaml"
     params:

@@ -1,0 +1,101 @@
+"""CPU and wall time of a finished study, by stage, from Snakemake's ``benchmark:`` files.
+
+    python benchmarks/study_cpu.py [RESULTS_DIR] [--markdown]
+
+Every rule of the workflow writes ``<results_dir>/benchmarks/<rule>/...tsv`` (Snakemake's
+columns: ``s`` wall seconds, ``cpu_time`` user + system CPU seconds of the job's processes).
+The rules are grouped into the stages of the study:
+
+* ``simulate``: the cells, their extra seeds and the elastic equilibrium runs (and the
+  N series' runs, when on);
+* ``sweep``: the speed-vs-error tolerance sweep's runs;
+* ``reduce``: every ``granular reduce``;
+* ``collect/figures``: tables, convergence, collapse statistics and figures.
+
+The scheduler's own CPU (Snakemake's process, not its jobs) is not in the benchmark files;
+the README quotes it from ``/proc/<pid>/stat`` of the Snakemake process (utime + stime).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import sys
+from pathlib import Path
+
+STAGES = {
+    "simulate": "simulate",
+    "simulate_seed": "simulate",
+    "equilibrate": "simulate",
+    "size_simulate": "simulate",
+    "size_equilibrate": "simulate",
+    "simulate_sweep": "sweep",
+    "reduce": "reduce",
+    "reduce_seed": "reduce",
+    "reduce_equilibrium": "reduce",
+    "reduce_sweep": "reduce",
+    "size_reduce": "reduce",
+    "size_reduce_equilibrium": "reduce",
+}
+ORDER = ("simulate", "sweep", "reduce", "collect/figures")
+
+
+def read_benchmark(path: Path) -> tuple[float, float]:
+    """(wall s, CPU s) of one benchmark file (the mean over its repeats)."""
+    with path.open() as fh:
+        rows = list(csv.DictReader(fh, delimiter="\t"))
+    if not rows:
+        return 0.0, 0.0
+    wall = sum(float(r["s"]) for r in rows) / len(rows)
+    cpu = sum(float(r["cpu_time"]) for r in rows) / len(rows)
+    return wall, cpu
+
+
+def stage_totals(results: Path) -> dict[str, dict[str, float]]:
+    """``{stage: {"jobs", "wall_s", "cpu_s"}}`` over ``results/benchmarks/**.tsv``."""
+    out = {s: {"jobs": 0, "wall_s": 0.0, "cpu_s": 0.0} for s in ORDER}
+    for f in sorted((results / "benchmarks").rglob("*.tsv")):
+        rule = f.relative_to(results / "benchmarks").parts[0]
+        if rule.endswith(".tsv"):
+            rule = rule[: -len(".tsv")]
+        stage = STAGES.get(rule, "collect/figures")
+        wall, cpu = read_benchmark(f)
+        out[stage]["jobs"] += 1
+        out[stage]["wall_s"] += wall
+        out[stage]["cpu_s"] += cpu
+    return out
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("results", nargs="?", default="results")
+    p.add_argument("--markdown", action="store_true")
+    a = p.parse_args(argv)
+    res = Path(a.results)
+    if not (res / "benchmarks").is_dir():
+        print(f"study_cpu: error: {res / 'benchmarks'} does not exist", file=sys.stderr)
+        return 2
+    tot = stage_totals(res)
+    cpu_all = sum(v["cpu_s"] for v in tot.values())
+    sim = tot["simulate"]["cpu_s"] + tot["sweep"]["cpu_s"]
+    if a.markdown:
+        print("| stage | jobs | CPU (min) | job wall (min) | share of CPU |")
+        print("| --- | --- | --- | --- | --- |")
+        for s in ORDER:
+            v = tot[s]
+            share = v["cpu_s"] / cpu_all if cpu_all else 0.0
+            print(
+                f"| {s} | {v['jobs']} | {v['cpu_s'] / 60:.1f} | {v['wall_s'] / 60:.1f} "
+                f"| {100 * share:.0f} % |"
+            )
+    else:
+        for s in ORDER:
+            v = tot[s]
+            print(f"{s:16s} {v['jobs']:5d} jobs  CPU {v['cpu_s'] / 60:7.2f} min")
+    if sim:
+        print(f"reduce CPU / simulation CPU (cells + sweep) = {tot['reduce']['cpu_s'] / sim:.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
