@@ -1,9 +1,9 @@
 # The default study of SPEC section 7: `snakemake -j2` (or plain `snakemake`, profiles/default).
-# Sized to stay within an hour on 2 cores at today's engine speed by the cost model below
-# (`python workflow/scripts/estimate_cost.py` prints it: 145 runs, 81-109 core-min, about
-# 41-54 min on 2 cores, the range from the target-error stop). config/README.md says what it
-# leaves out against config/converged.yaml (the full convergence, for a cluster): N = 500
-# not 1000, 3 restitutions not 6, 10 packing fractions not 14, 15 strain units at most.
+# The paper's grid (6 restitutions x 14 packing fractions, N = 1000), sized to stay within
+# an hour on 2 cores by the cost model below (`python workflow/scripts/estimate_cost.py`
+# prints it; measured: see config/README.md). config/README.md says what it leaves out
+# against config/converged.yaml (the full convergence, for a cluster): seeds only in the
+# dense cells, 15 strain units at most, the N series at N = 1000 and 4000 only.
 #
 # Every cell runs at three time steps and is extrapolated to dt -> 0 (convergence.csv);
 # the dense cells (nu >= 0.7) run three seeds at their finest dt and stop once p^s and s^s
@@ -15,15 +15,15 @@
 # a bare 1e-4 as a string, which the schema refuses.
 
 results_dir: results  # root of every output path (quick.yaml: results/quick)
-n_grains: 500        # N of every run; cost ~ N
+n_grains: 1000       # N of every run; cost ~ N
 seed: 0              # the first seed; further seeds are seed + 1, seed + 2, ...
 polydispersity: 0.2  # diameters uniform in [0.8, 1.2] before rescaling
 threads: 1           # numba threads per simulation job (2 cores -> 2 jobs at once)
 
 shear:
-  e: [0.92, 0.5, 0.0]
+  e: [0.92, 0.75, 0.5, 0.25, 0.1, 0.0]
   # dilute to dense, points closer together where the networks grow (nu > 0.6)
-  nu: [0.1, 0.3, 0.5, 0.6, 0.65, 0.7, 0.73, 0.75, 0.77, 0.79]
+  nu: [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.65, 0.7, 0.73, 0.75, 0.77, 0.78, 0.79, 0.8]
   # three dt values everywhere (the dt -> 0 limit, its chi^2 and the z-vs-dt panels)
   dt: [0.004, 0.002, 0.001]
   dt_rules:
@@ -67,8 +67,8 @@ speed_vs_error:        # the solver tolerance at fixed dt (issue 5; dt: see dt_b
   max_iter: null
 
 figures:
-  large_e: [0.92, 0.5]
-  small_e: [0.5, 0.0]
+  large_e: [0.92, 0.75, 0.5]
+  small_e: [0.25, 0.1, 0.0]
   polar_cell: {e: 0.0, nu: 0.79}
   # the force-network size estimator of the headline collapse and of the filled points,
   # chosen before looking at the data, the same as the reduction's `xi_headline`: `corr`,
@@ -79,12 +79,11 @@ figures:
   xi_threshold: 1.25
 
 
-# The N series of issue 11 (workflow/rules/size.smk, docs/xi.md): off here, because N = 4000
-# near jamming alone would exceed this config's 60-minute budget on 2 cores. On in
-# config/converged.yaml (N = 1000, 4000 at four dense cells, 16000 at one) and, tiny, in
-# config/quick.yaml so that its rules are exercised.
+# The N series of issue 11 (workflow/rules/size.smk, docs/xi.md): N = 1000 and 4000 at four
+# dense cells, each with its own equilibrium run at that N (about 2 core-minutes with the
+# engine of issue 10). config/converged.yaml adds N = 16000 at one cell.
 size_series:
-  enabled: false
+  enabled: true
   n_grains: [1000, 4000]
   cells:
     - {e: 0.0, nu: 0.79}
@@ -97,15 +96,13 @@ size_series:
   transient: 5.0
 
 resources:             # the cost model: cluster requests and estimate_cost.py; no effect on results
-  # wall time per grain and step [us] against nu, piecewise linear, from quick probes
-  # (e = 0.92 at nu = 0.1, e = 0.5 up to 0.7, e = 0 above; 1 thread, this machine;
-  # nu = 0.79 measured in steady state, nu = 0.8 extrapolated). They reproduced the old
-  # default study's 52 min on a shared machine; the quiet-machine benchmark
-  # (benchmarks/bench_engine.py) is 2-3x faster in dense cells, so the estimate is
-  # conservative. The engine's speed-ups (issue 10) are not counted.
+  # CPU time per grain and step [us] against nu, piecewise linear: the largest over e of
+  # (job CPU - 1 s) / (steps N) in the benchmark files of a default study at N = 500 with
+  # the engine of issue 10 (benchmarks/study_cpu.py reads those files), rounded up by
+  # ~20 %; nu = 0.8 extrapolated (x2 from 0.79, as near-jamming cost doubles there)
   cost_nu: [0.1, 0.3, 0.6, 0.7, 0.75, 0.79, 0.8]
-  cost_us_per_grain_step: [0.27, 0.08, 0.14, 0.4, 5.2, 12.0, 20.0]
-  job_overhead_s: 5.0  # start-up, export and reduction of one run
+  cost_us_per_grain_step: [0.12, 0.12, 0.22, 0.22, 0.4, 0.9, 1.8]
+  job_overhead_s: 3.0  # start-up and export of one run, plus its reduction (~1.5 s)
   runtime_factor: 3.0  # request 3x the expected time (doubled again on a retry)
   runtime_floor_min: 10
   mem_mb_base: 4000
