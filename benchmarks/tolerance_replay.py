@@ -1,0 +1,120 @@
+"""Solver tolerance on the same problems: record steps, replay them at every tol (issue 16.1).
+
+For each cell (default: dilute (0.5, 0.3), dense (0.5, 0.7), near jamming (0, 0.79); N = 500,
+dt = 1e-3, the study's tol = 1e-4 for the recording run), a run is advanced past a transient
+of 5 strain, then ``--steps`` steps are recorded, one every ``--every`` steps (30 x 333 steps:
+the 10 strain a default run averages). Each recorded step is replayed with the engine's own
+solver at every tol and solved exactly (granular.study.tolerance_replay, whose docstring
+defines every column). Writes, under ``--out-dir``:
+
+    tolerance_replay_steps.csv   one row per recorded step and tol
+    tolerance_replay.csv         one row per cell and tol (the table beside the figure)
+    tolerance_replay.png / .pdf  error against solve time, complementarity, table, advice
+
+The one-run statistical error of p^s that decides "enough": the dense cells (nu >= 0.7)
+take the study's target error (0.02, config/config.yaml ``target_error``: a default dense run
+stops there); the others the block-averaged relative error of p^s of the recording run itself
+(15 strain with a 5 strain transient: a default run), unless ``--stat-error e,nu=OBS.json``
+names an observables.json to take ``p_s_err / p_s`` from.
+
+    nice -n 19 python benchmarks/tolerance_replay.py --out-dir results/tolerance_replay
+    python benchmarks/tolerance_replay.py --out-dir results/tolerance_replay \
+        --plot-only results/tolerance_replay/tolerance_replay.csv
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+
+from granular.study import tolerance_replay as tr
+
+
+def _cell(text):
+    e, nu = (float(v) for v in text.split(","))
+    return e, nu
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--cells", nargs="+", type=_cell, default=list(tr.CELLS), metavar="E,NU")
+    ap.add_argument("--tols", nargs="+", type=float, default=list(tr.TOLS))
+    ap.add_argument("--steps", type=int, default=30, help="recorded steps per cell")
+    ap.add_argument("--every", type=int, default=333, help="steps between recorded steps")
+    ap.add_argument("--transient", type=float, default=5.0, help="strain before recording")
+    ap.add_argument("--dt", type=float, default=1e-3)
+    ap.add_argument("--n-grains", type=int, default=500)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--run-tol", type=float, default=1e-4, help="tol of the recording run")
+    ap.add_argument("--batches", type=int, default=5, help="timing batches per solve")
+    ap.add_argument("--batch-s", type=float, default=0.02, help="CPU seconds per batch")
+    ap.add_argument(
+        "--stat-error",
+        nargs="*",
+        default=[],
+        metavar="E,NU=OBS.json",
+        help="observables.json of a default run of the cell (p_s_err / p_s)",
+    )
+    ap.add_argument("--out-dir", default="results/tolerance_replay")
+    ap.add_argument("--plot-only", metavar="CSV", help="only draw the figure from this table")
+    args = ap.parse_args(argv)
+    out = Path(args.out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    if args.plot_only:
+        print(" ".join(map(str, tr.make_figure(args.plot_only, out / "tolerance_replay.png"))))
+        return 0
+    given = {}
+    for item in args.stat_error:
+        key, path = item.split("=", 1)
+        obs = json.loads(Path(path).read_text())
+        given[_cell(key)] = (obs["p_s_err"] / obs["p_s"], f"p_s_err/p_s of {path}")
+    rows, errs = [], {}
+    for e, nu in args.cells:
+        t0 = time.time()
+        recs, p_s = tr.record_steps(e, nu, dt=args.dt, n_grains=args.n_grains, seed=args.seed,
+                                    transient=args.transient, k_steps=args.steps,
+                                    every=args.every, tol=args.run_tol)  # fmt: skip
+        own = tr.one_run_error(p_s)
+        if (e, nu) in given:
+            errs[(e, nu)] = given[(e, nu)]
+        elif nu >= 0.7:
+            errs[(e, nu)] = (tr.TARGET_ERROR, "target error of the dense cells (config.yaml)")
+        else:
+            errs[(e, nu)] = (own, f"block error of p^s of the recording run ({len(p_s)} steps)")
+        print(f"e={e:g} nu={nu:g}: recorded {len(recs)} steps in {time.time() - t0:.1f} s; "
+              f"recording run's relative error of p^s {own:.3g}", flush=True)  # fmt: skip
+        for s in recs:
+            s["nu"] = nu
+            pb = tr.prepare(s)
+            # the capture is faithful: the run's own tol reproduces the run's own impulses
+            r = pb.replay(s["tol"], max_iter=s["max_iter"])
+            sel = r["P"] > 0
+            if not (sel.sum() == s["own_P"].size and (r["P"][sel] == s["own_P"]).all()):
+                print(f"  step {s['step']}: replay differs from the run", file=sys.stderr)
+                return 1
+            ref = tr.reference_solve(s)
+            rows += tr.measure_step(pb, ref, tols=args.tols, batch_s=args.batch_s,
+                                    batches=args.batches)  # fmt: skip
+            last = rows[-1]
+            print(f"  step {s['step']}: K = {ref['P'].size}, active {last['n_active']}, "
+                  f"cond(W) {ref['cond']:.3g}; tol {last['tol']:g}: impulse error "
+                  f"{last['imp_err_l2']:.2e}, {1e6 * last['cpu_s']:.3g} us",
+                  flush=True)  # fmt: skip
+        steps = pd.DataFrame(rows, columns=tr.STEP_COLUMNS)
+        steps.to_csv(out / "tolerance_replay_steps.csv", index=False)  # after each cell
+    table = tr.summarise(steps, errs)
+    table.to_csv(out / "tolerance_replay.csv", index=False)
+    with pd.option_context("display.width", 200, "display.max_columns", 30):
+        print(table.drop(columns=["err_source"]).to_string(index=False))
+        print(tr.largest_enough_tol(table).to_string(index=False))
+    print(" ".join(map(str, tr.make_figure(table, out / "tolerance_replay.png"))))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
