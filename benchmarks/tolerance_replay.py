@@ -5,7 +5,8 @@ dt = 1e-3, the study's tol = 1e-4 for the recording run), a run is advanced past
 of 5 strain, then ``--steps`` steps are recorded, one every ``--every`` steps (30 x 333 steps:
 the 10 strain a default run averages). Each recorded step is replayed with the engine's own
 solver at every tol and solved exactly (granular.study.tolerance_replay, whose docstring
-defines every column). Writes, under ``--out-dir``:
+defines every column). Writes, under ``--out-dir`` (or where ``--out-table``, ``--out-steps``,
+``--out-figure`` say):
 
     tolerance_replay_steps.csv   one row per recorded step and tol
     tolerance_replay.csv         one row per cell and tol (the table beside the figure)
@@ -61,12 +62,24 @@ def main(argv=None) -> int:
         help="observables.json of a default run of the cell (p_s_err / p_s)",
     )
     ap.add_argument("--out-dir", default="results/tolerance_replay")
+    ap.add_argument("--out-table", help="summary CSV (default OUT_DIR/tolerance_replay.csv)")
+    ap.add_argument("--out-steps", help="per-step CSV (default OUT_DIR/tolerance_replay_steps.csv)")
+    ap.add_argument(
+        "--out-figure", help="PNG, 'none' to skip (default OUT_DIR/tolerance_replay.png)"
+    )
     ap.add_argument("--plot-only", metavar="CSV", help="only draw the figure from this table")
     args = ap.parse_args(argv)
     out = Path(args.out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    out_table = Path(args.out_table or out / "tolerance_replay.csv")
+    out_steps = Path(args.out_steps or out / "tolerance_replay_steps.csv")
+    out_fig = (
+        None if args.out_figure == "none" else Path(args.out_figure or out / "tolerance_replay.png")
+    )
+    for p in (out_table, out_steps, out_fig):
+        if p is not None:
+            p.parent.mkdir(parents=True, exist_ok=True)
     if args.plot_only:
-        print(" ".join(map(str, tr.make_figure(args.plot_only, out / "tolerance_replay.png"))))
+        print(" ".join(map(str, tr.make_figure(args.plot_only, out_fig))))
         return 0
     given = {}
     for item in args.stat_error:
@@ -106,13 +119,14 @@ def main(argv=None) -> int:
                   f"{last['imp_err_l2']:.2e}, {1e6 * last['cpu_s']:.3g} us",
                   flush=True)  # fmt: skip
         steps = pd.DataFrame(rows, columns=tr.STEP_COLUMNS)
-        steps.to_csv(out / "tolerance_replay_steps.csv", index=False)  # after each cell
+        steps.to_csv(out_steps, index=False)  # after each cell
     table = tr.summarise(steps, errs)
-    table.to_csv(out / "tolerance_replay.csv", index=False)
+    table.to_csv(out_table, index=False)
     with pd.option_context("display.width", 200, "display.max_columns", 30):
         print(table.drop(columns=["err_source"]).to_string(index=False))
         print(tr.largest_enough_tol(table).to_string(index=False))
-    print(" ".join(map(str, tr.make_figure(table, out / "tolerance_replay.png"))))
+    if out_fig is not None:
+        print(" ".join(map(str, tr.make_figure(table, out_fig))))
     return 0
 
 

@@ -526,8 +526,8 @@ def largest_enough_tol(table: pd.DataFrame) -> pd.DataFrame:
     """Per cell, the largest tol that is ``enough`` together with every smaller tol
     (``tol_enough``; NaN if none), with its stress errors and cost."""
     rows = []
-    for (e, nu), g in table.groupby(["e", "nu"]):
-        g = g.sort_values("tol")  # smallest first
+    for e, nu in _cell_order(table):
+        g = table[(table["e"] == e) & (table["nu"] == nu)].sort_values("tol")  # smallest first
         ok = g["enough"].astype(bool).to_numpy()
         n = len(ok) if ok.all() else int(np.argmin(ok))
         r = g.iloc[n - 1] if n else None
@@ -644,10 +644,15 @@ def fig_tolerance_replay(table: pd.DataFrame):
         t.set_fontsize(7)
         lines = ["largest tol whose p^s and s^s errors (and every smaller tol's)",
                  "are below one default run's statistical error of p^s:"]  # fmt: skip
-        for _, r in largest_enough_tol(table).iterrows():
+        adv = largest_enough_tol(table)
+        for _, r in adv.iterrows():
             best = "none" if not np.isfinite(r["tol_enough"]) else f"{r['tol_enough']:g}"
             lines.append(f"  e = {r['e']:g}, nu = {r['nu']:g}: tol = {best}"
                          f"  (one-run error {r['rel_err_one_run']:.2g})")  # fmt: skip
+        if tols and (adv["tol_enough"] == max(tols)).any():
+            lines.append(f"(tol = {max(tols):g} is the largest replayed: larger may be enough)")
+        lines += [f"points at {floor:.0e}: below the exact reference's accuracy (e.g.",
+                  "steps of binary collisions only, solved in closed form)"]  # fmt: skip
         side.text(0.0, 0.72 - h, "\n".join(lines), fontsize=8, va="top",
                   transform=side.transAxes)  # fmt: skip
     n = int(table["steps"].max()) if len(table) else 0

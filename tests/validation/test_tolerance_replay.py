@@ -113,3 +113,25 @@ def test_summary_and_advice_on_a_synthetic_table(tmp_path):
     assert adv["tol_enough"].tolist() == [1e-3]
     paths = tr.make_figure(table, tmp_path / "tolerance_replay.png")
     assert all(p.is_file() and p.stat().st_size > 0 for p in paths)
+
+
+def test_the_benchmark_script_writes_its_tables_and_figure(tmp_path):
+    """benchmarks/tolerance_replay.py, run as a user runs it (tiny sizes): the summary table
+    has one row per tol with the documented columns, the per-step table one row per step
+    and tol, and the figure is written."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[2] / "benchmarks" / "tolerance_replay.py"
+    cmd = [sys.executable, str(script), "--cells", "0,0.79", "--n-grains", "100", "--steps",
+           "2", "--every", "10", "--transient", "0.3", "--tols", "1e-2", "1e-6", "--batches",
+           "1", "--batch-s", "0.001", "--out-dir", str(tmp_path)]  # fmt: skip
+    subprocess.run(cmd, check=True, capture_output=True, text=True)
+    table = pd.read_csv(tmp_path / "tolerance_replay.csv")
+    steps = pd.read_csv(tmp_path / "tolerance_replay_steps.csv")
+    assert list(table.columns) == tr.TABLE_COLUMNS and len(table) == 2
+    assert list(steps.columns) == tr.STEP_COLUMNS and len(steps) == 4
+    assert (table["rel_err_one_run"] == tr.TARGET_ERROR).all()  # nu >= 0.7: the target
+    assert (tmp_path / "tolerance_replay.png").is_file()
+    assert (tmp_path / "tolerance_replay.pdf").is_file()
