@@ -140,6 +140,7 @@ def fig_network_limit(conv, points, nu_values=None):
     es = sorted({e for e in col(lim, "e") if np.isfinite(e)}, reverse=True)
     colours = e_colours(es)
     drew = have_tau = False
+    n_wild = 0
     for e in es:
         for df, filled, ls, key, marker in (
             (lim, True, "-", "z", "o"), (fine, False, "--", "z", "o"),
@@ -148,6 +149,11 @@ def fig_network_limit(conv, points, nu_values=None):
             sub = df[np.isclose(col(df, "e"), e)].sort_values("nu")
             nu, z, ze = col(sub, "nu"), col(sub, key), col(sub, f"{key}_err")
             ok = np.isfinite(nu) & np.isfinite(z)
+            # a limit whose error exceeds the whole range of z (1 .. ~2.3) is no estimate: a
+            # fit through points of zero block error (z_tau = 1 exactly in dilute cells)
+            wild = ok & np.isfinite(ze) & (ze > 1.0)
+            n_wild += int(wild.sum())
+            ok &= ~wild
             if ok.any():
                 drew = True
                 have_tau |= key == "z_tau"
@@ -162,7 +168,11 @@ def fig_network_limit(conv, points, nu_values=None):
         ax.plot([], [], "k:^", ms=4, label="dt -> 0, lasted 0.01/gamma_dot (z_tau)")
     ax.set_xlabel(r"packing fraction $\nu$")
     ax.set_ylabel(r"coordination $z$ of long-lived contacts  [-]")
-    ax.set_title("(a) z at the time-step limit", fontsize=9)
+    ax.set_title(
+        "(a) z at the time-step limit"
+        + (f" ({n_wild} limits with an error > 1 not drawn)" if n_wild else ""),
+        fontsize=9,
+    )
     if drew:
         ax.legend(fontsize=7, loc="upper left")
     else:
@@ -209,7 +219,8 @@ def fig_network_limit(conv, points, nu_values=None):
     fig.suptitle(
         "Long-lived contacts at the time-step limit: persistent over two consecutive steps "
         "(a dt-dependent definition)" + ("; triangles: lasted a fixed time" if have_tau else
-        "; the fixed-time definition needs contacts.parquet's age column"),
+        "; the fixed-time z_tau has no usable limit here (too few such contacts, or no age "
+        "column)"),
         fontsize=10,
     )  # fmt: skip
     return fig

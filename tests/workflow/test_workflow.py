@@ -120,14 +120,17 @@ def test_default_target_is_the_study(tmp_path):
     out = r.stdout + r.stderr
     for rule in ("simulate", "equilibrate", "reduce", "collect", "figure", "default"):
         assert f"\n{rule} " in out or f"\n{rule}  " in out, rule
-    # 3 e x 10 nu x 3 dt sheared cells, 2 further seeds at the finest dt of the 5 dense nu
-    # (the job table lists the count after the rule name)
+    # 6 e x 14 nu x 3 dt sheared cells, 2 further seeds at the finest dt of the 7 dense nu
+    # (0.7 ... 0.8), an equilibrium run per nu, the N series (N = 1000 and 4000 at four
+    # cells, an equilibrium run at each of their three nu per N) (the job table lists the
+    # count after the rule name)
     counts = dict(
         line.split()[:2] for line in out.splitlines() if len(line.split()) == 2 and line[0] != " "
     )
-    assert counts.get("simulate") == "90"
-    assert counts.get("simulate_seed") == str(3 * 5 * 2)
-    assert counts.get("equilibrate") == "10"
+    assert counts.get("simulate") == str(6 * 14 * 3)
+    assert counts.get("simulate_seed") == str(6 * 7 * 2)
+    assert counts.get("equilibrate") == "14"
+    assert counts.get("size_simulate") == str(4 * 2)
     assert counts.get("convergence") == "1"
 
 
@@ -163,9 +166,9 @@ def test_workflow_snakefile_and_module_import_plan_the_same_study(tmp_path):
     assert mod.returncode == 0, mod.stderr + mod.stdout
     got = _job_counts(mod.stdout + mod.stderr)
     assert got.pop("all") == "1" and got == want
-    # one rule draws every figure: SPEC 7's, the converged study's and the deflection figure
-    # (xi_vs_n only with size_series.enabled)
-    assert want.get("figure") == str(len(FIGURES) + 1)
+    # one rule draws every figure: SPEC 7's, the converged study's, and the xi study's
+    # (deflection always, xi_vs_n with the N series, on in the default config)
+    assert want.get("figure") == str(len(FIGURES) + 2)
 
 
 @needs_snakemake
