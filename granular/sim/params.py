@@ -99,8 +99,8 @@ class RunParams:
     tol: float = _param(1e-4, "solver tolerance (relative residual)", lo=0.0, hi=1.0,
                         lo_open=True, hi_open=True)  # fmt: skip
     max_iter: int = _param(
-        5000, "Gauss-Seidel sweep cap of one solve; a step re-solves up to 20 times when "
-        "contacts join, and the series' iterations column counts all sweeps of the step",
+        5000, "Gauss-Seidel sweep cap of a whole step, near-pair rounds included (a step "
+        "that reaches it is counted as unconverged)",
         type=int, lo=1,
     )  # fmt: skip
     sample_every: float = _param(

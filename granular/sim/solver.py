@@ -34,7 +34,9 @@ gained a contact (warm: the impulses found so far stay), and at most ``ROUND_SWE
 while pairs are still being added: intermediate problems are not converged, only the final
 one is (a round that adds nothing sweeps the clusters left unconverged to ``tol``, then
 looks for new violations again). At most ``ROUND_CAP`` rounds; a step that hits the cap is
-counted and its leftover violations show in the complementarity residual.
+counted and its leftover violations show in the complementarity residual. ``max_iter``
+caps the sweeps of the whole step, rounds included: a step that spends it stops there,
+counted as unconverged.
 
 **Sweep residual** (the stopping test, dimensionless): ``max(max_a |dP_a| / mu_a / v_ref,
 max_a |dP_a| / mean_a P_a)`` over a cluster's contacts — the largest velocity-law violation
@@ -542,11 +544,15 @@ def solve_step(C, nc, nn, vx, vy, inv_m, pairP, shear_rate, L, dt, tol, max_iter
             if pending:  # the last clusters swept were left short of tol
                 ok = False
             break
+        left = max_iter - iters
+        if left <= 0:  # max_iter caps the step's sweeps, near-pair rounds included
+            ok = False
+            break
         rounds += 1
         m = _clusters(C, nc, by_cluster, True)
         # while pairs are still joining, a few sweeps spread the pushes one layer further;
         # the set has stopped growing: converge (the sweeps left of max_iter)
-        lim = ROUND_SWEEPS if grew else max(1, max_iter - iters)
+        lim = min(ROUND_SWEEPS, left) if grew else left
         it, res, ok2, upd = _solve_listed(C, m, vx, vy, inv_m, tol, lim, vref, by_cluster,
                                           omega, CHECK_EVERY)  # fmt: skip
         iters += it

@@ -463,3 +463,19 @@ def test_reduce_prints_its_warnings(tmp_path):
     obs = json.loads((tmp_path / "cell" / "observables.json").read_text())
     warned = [ln for ln in r.stderr.splitlines() if ln.startswith("granular reduce: warning: ")]
     assert obs["warnings"] and len(warned) == len(obs["warnings"].split("; "))
+
+
+def test_max_iter_caps_every_step_near_pair_rounds_included(tmp_path):
+    """`--max-iter N` bounds each step's sweeps, the near-pair rounds included (issue 13 item 9:
+    it capped each of up to 21 solves, so a step could sweep many times N). Near jamming at a
+    cap far below what the steps need: every step stops at exactly N and is counted."""
+    out = tmp_path / "cap"
+    r = cli(
+        "simulate", "--e", "0", "--nu", "0.8", "--n-grains", "200", "--dt", "0.002",
+        "--strain", "0.15", "--transient", "0.05", "--max-iter", "8", "--out", out,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    solver = json.loads((out / "run.json").read_text())["solver"]
+    series = pq.read_table(out / "series.parquet").to_pandas()
+    assert series["iterations"].max() == solver["iterations_max"] == 8
+    assert solver["unconverged_steps"] == len(series) == int((~series["converged"]).sum())
