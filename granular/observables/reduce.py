@@ -424,12 +424,26 @@ def _series_obs(series, obs, warnings=None):
     return inv
 
 
+# network ratio -> the column of network.NETWORK_STAT_NAMES that is its denominator
+_NETWORK_DENOMINATOR = {
+    "z": "n_deg1", "Phi": "n_kept", "Psi": "n_kept", "cos_x_mean": "n_kept",
+    "Phi_cw": "n_long", "Psi_cw": "n_long", "constraint_cw": "n_long",
+}  # fmt: skip
+# a ratio whose denominator is nonzero at fewer sampled steps has no error estimate: its
+# influence series vanishes identically when one step holds all the events (the ratio of that
+# step then equals the mean ratio), so the block error would read 0 (seen: Phi_err = 5e-10
+# at e = 0.92, nu = 0.7, where long-lived pairs of contacts are rare); NaN instead
+MIN_CONTRIBUTING_STEPS = 20
+
+
 def _network_estimates(sampled, obs):
     X = sampled["network"]
-    for key in ("z", "Phi", "Psi", "cos_x_mean", "Phi_cw", "Psi_cw", "constraint_cw"):
-        _put(
-            obs, key, stats.delta_method(lambda m, key=key: network.network_observables(m)[key], X)
-        )
+    for key, den in _NETWORK_DENOMINATOR.items():
+        v, e = stats.delta_method(lambda m, key=key: network.network_observables(m)[key], X)
+        contributing = np.count_nonzero(X[:, network.NETWORK_STAT_NAMES.index(den)] > 0)
+        if contributing < MIN_CONTRIBUTING_STEPS:
+            e = math.nan
+        _put(obs, key, (v, e))
     obs["deflection_dropped_fraction"] = network.network_observables(X.mean(axis=0))[
         "deflection_dropped"
     ]

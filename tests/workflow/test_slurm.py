@@ -151,9 +151,11 @@ def test_tiny_study_on_slurm_equals_local(cluster, tmp_path):
     counts = {k: len(v) for k, v in by_rule.items()}
     assert counts == {
         "simulate": 8,
+        "simulate_seed": 2,  # TINY: 2 seeds at the finest dt of the dense cells (issue 12)
         "equilibrate": 2,
         "simulate_sweep": 3,
         "reduce": 8,
+        "reduce_seed": 2,
         "reduce_equilibrium": 2,
         "reduce_sweep": 3,
     }, counts  # collect, the sweep table and the figures are local rules

@@ -83,6 +83,7 @@ figures:
   polar_cell: {e: 0.0, nu: 0.79}
   xi_estimator: corr
   xi_threshold: 1.25
+size_series: {enabled: false}  # on in the default config; the tiny study stays tiny
 """
 
 
