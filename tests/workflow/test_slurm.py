@@ -171,7 +171,8 @@ def test_tiny_study_on_slurm_equals_local(cluster, tmp_path):
 
     # the same numbers as the local run, bit for bit
     dirs = _run_dirs(remote)
-    assert dirs == _run_dirs(local) and len(dirs) == 13
+    # 8 cells, 2 seeds, 2 equilibrium runs, 3 sweep runs
+    assert dirs == _run_dirs(local) and len(dirs) == 8 + 2 + 2 + 3
     for d in dirs:
         for name in ("series", "contacts", "grains"):
             _same_table(local / d / f"{name}.parquet", remote / d / f"{name}.parquet")
