@@ -80,6 +80,16 @@ def _peculiar(x, y, vx, vy, m, L, shear_rate):
 
 
 @njit(cache=True)
+def _contact_reach(cmax2, shear_rate, dt, dmax, dmean):
+    """``(vscale, skin_c, eps_c)`` of one step: the largest relative speed a pair can have
+    (twice the largest peculiar speed plus the shear across a contact) [d/tau]; the reach
+    within which an open pair can be pushed shut during the step (``dt vscale``) [d]; the
+    closed-or-touching tolerance of a candidate, far below any physical gap [d]."""
+    vscale = 2.0 * np.sqrt(cmax2) + shear_rate * dmax
+    return vscale, dt * vscale, 1e-9 * dmean
+
+
+@njit(cache=True)
 def _list_is_stale(disp, since, shear_rate, rc, skin, skin_c):
     """Whether the Verlet list may miss a pair within ``rc - skin`` (or none was built yet).
 
@@ -260,11 +270,7 @@ def run_steps(
 
         ekin2, kxx, kyy, kxy, cmax2 = _peculiar(x, y, vx, vy, m, L, shear_rate)
         temp = ekin2 / mtot
-        vscale = 2.0 * np.sqrt(cmax2) + shear_rate * dmax
-        # open pairs within skin_c could be shut by a neighbour's push within the step
-        skin_c = dt * vscale
-        # closed-or-touching tolerance for candidates, far below any physical gap
-        eps_c = 1e-9 * dmean
+        vscale, skin_c, eps_c = _contact_reach(cmax2, shear_rate, dt, dmax, dmean)
 
         rebuilt = 0
         if _list_is_stale(disp, since, shear_rate, rc, skin, skin_c):

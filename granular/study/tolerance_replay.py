@@ -82,7 +82,13 @@ import pandas as pd
 from numba import njit
 
 from granular.lees_edwards import offset, separation
-from granular.sim.engine import Engine, _list_is_stale, _peculiar, _reference_speed
+from granular.sim.engine import (
+    Engine,
+    _contact_reach,
+    _list_is_stale,
+    _peculiar,
+    _reference_speed,
+)
 from granular.sim.neighbours import build_pairs, carry_over
 from granular.sim.solver import OVERLAP_RELAX, candidate_arrays, find_candidates, solve_step
 from granular.sim.solver import complementarity as engine_complementarity
@@ -212,9 +218,7 @@ def _prepare(x, y, vx, vy, rad, m, inv_m, L, shear_rate, dt, e, step, pi, pj, pa
     delta = offset(t, shear_rate, L)
     ekin2, kxx, kyy, kxy, cmax2 = _peculiar(x, y, vx, vy, m, L, shear_rate)
     temp = ekin2 / mtot
-    vscale = 2.0 * np.sqrt(cmax2) + shear_rate * dmax
-    skin_c = dt * vscale
-    eps_c = 1e-9 * dmean
+    vscale, skin_c, eps_c = _contact_reach(cmax2, shear_rate, dt, dmax, dmean)
     if _list_is_stale(disp, since, shear_rate, rc, skin, skin_c):
         npi, npj = build_pairs(x, y, L, delta, rc)
         pairP = carry_over(pi, pj, pairP, npi, npj, n)
