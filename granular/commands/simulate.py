@@ -16,7 +16,7 @@ import sys
 from dataclasses import MISSING, fields
 
 from granular.errors import EXIT_FAILED, EXIT_SIGNAL, UserError, check_range
-from granular.sim.params import RunParams, range_text
+from granular.sim.params import RunParams, default_threads, range_text
 
 # options of the command that are not run parameters (they do not change the run)
 PROGRESS_EVERY = 10.0  # = granular.sim.progress.DEFAULT_EVERY (not imported: needs numpy)
@@ -72,13 +72,7 @@ def params_from_args(args) -> RunParams:
     given = {f.name: getattr(args, f.name) for f in fields(RunParams)}
     given = {k: v for k, v in given.items() if v is not None}
     if "threads" not in given:
-        import os
-
-        env = os.environ.get("NUMBA_NUM_THREADS", "1")
-        try:
-            given["threads"] = int(env)
-        except ValueError:
-            raise UserError(f"NUMBA_NUM_THREADS = {env!r} must be an integer >= 1") from None
+        given["threads"] = default_threads()
     return RunParams(**given)
 
 

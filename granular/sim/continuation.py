@@ -75,7 +75,7 @@ def continued_params(args):
     and the options that do not change the physics (threads, checkpoints, budgets, an
     adaptive ``--target-error``) from the command line. A physics option given with
     --continue is an error (it would make a run of two parameter sets)."""
-    from granular.sim.params import RunParams
+    from granular.sim.params import RunParams, default_threads
 
     run_dir = Path(args.continue_from)
     run = _read_run(run_dir)
@@ -114,9 +114,7 @@ def continued_params(args):
         if v is not None:
             kw[name] = v
     if "threads" not in kw:
-        import os
-
-        kw["threads"] = int(os.environ.get("NUMBA_NUM_THREADS", "1"))
+        kw["threads"] = default_threads()
     kw["continue_from"] = str(run_dir.resolve())
     return RunParams(**kw)
 

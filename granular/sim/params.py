@@ -256,6 +256,18 @@ class RunParams:
         return max(1, int(round(self.sample_every / self.dt)))
 
 
+def default_threads() -> int:
+    """numba threads when ``--threads`` is not given: ``NUMBA_NUM_THREADS`` or 1 (a value that
+    is not an integer is a user error, one line)."""
+    import os
+
+    env = os.environ.get("NUMBA_NUM_THREADS", "1")
+    try:
+        return int(env)
+    except ValueError:
+        raise UserError(f"NUMBA_NUM_THREADS = {env!r} must be an integer >= 1") from None
+
+
 def _scene_number(path, name, v, lo=None, lo_open=False):
     """A finite number of the scene file (JSON allows NaN and Infinity; they are refused)."""
     if isinstance(v, bool) or not isinstance(v, (int, float)):

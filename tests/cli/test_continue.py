@@ -7,6 +7,7 @@ images included). After it: the same physics within the solver tolerance, then s
 """
 
 import json
+import os
 import subprocess
 import sys
 
@@ -119,3 +120,16 @@ def test_continue_is_an_option_of_its_own():
     p = argparse.ArgumentParser(allow_abbrev=False)
     add_arguments(p)
     assert p.parse_args(["--out", "x", "--continue", "D"]).continue_from == "D"
+
+
+def test_continue_with_a_bad_thread_variable_is_one_line(runs, tmp_path):
+    """NUMBA_NUM_THREADS that is not an integer: exit 2 with one line, as a fresh run gives
+    (the --continue path read it without the check and raised a traceback)."""
+    env = {**os.environ, "NUMBA_NUM_THREADS": "x"}
+    r = subprocess.run(
+        GR + ["--continue", str(runs / "one"), "--strain", "0.1", "--out", str(tmp_path / "n")],
+        capture_output=True, text=True, env=env, timeout=300,
+    )  # fmt: skip
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.count("\n") == 1 and "NUMBA_NUM_THREADS = 'x'" in r.stderr
+    assert "Traceback" not in r.stderr
