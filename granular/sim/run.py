@@ -10,7 +10,6 @@ complete run.
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import fcntl
 import json
 import math
@@ -396,13 +395,6 @@ def _kept(ckpt: Path) -> str:
     return "no checkpoint was written yet (nothing to resume)"
 
 
-def _resume_key(params: dict) -> dict:
-    """Parameters that must match for a checkpoint to be continued: the run's identity
-    (``key`` fields of RunParams: not the thread count, checkpoint interval, budgets)."""
-    keys = {f.name for f in dataclasses.fields(RunParams) if f.metadata["key"]}
-    return {k: v for k, v in params.items() if k in keys}
-
-
 def _prepare(p: RunParams, out: Path, log) -> dict:
     """Validate, build the initial state and the engine, check the displacement bound and
     the budget. Touches no file. Returns the run's context (``ctx``)."""
@@ -442,11 +434,12 @@ def _prepare(p: RunParams, out: Path, log) -> dict:
             "seg_steps": max(1, int(round(p.checkpoint_every / p.dt)))}  # fmt: skip
 
 
-def _new_loop(params: dict) -> dict:
-    """Loop bookkeeping of a fresh start (saved in every checkpoint)."""
+def _new_loop(key: dict) -> dict:
+    """Loop bookkeeping of a fresh start (saved in every checkpoint); ``key`` is the run's
+    identity, ``RunParams.key_dict()``: a checkpoint is continued only if it matches."""
     return {"segment": 0, "iter_sum": 0, "iter_max": 0, "unconverged": 0, "max_overlap": 0.0,
             "updates": 0, "sampled": 0, "rescales": 0, "max_change": 0.0, "wall": 0.0,
-            "params": _resume_key(params), "run_id": uuid.uuid4().hex}  # fmt: skip
+            "params": key, "run_id": uuid.uuid4().hex}  # fmt: skip
 
 
 def _segments_complete(parts: Path, nseg: int) -> bool:
@@ -464,7 +457,7 @@ def _start_or_resume(p: RunParams, ctx: dict, out: Path, resume: bool, log) -> d
     stale += [f for g in DERIVED_GLOBS for f in out.glob(g)]
     for f in stale:
         f.unlink(missing_ok=True)
-    loop = _new_loop(p.to_dict())
+    loop = _new_loop(p.key_dict())
     ctx["resumed_from"] = None
     if resume and ckpt.exists():
         try:
@@ -502,7 +495,7 @@ def _start_or_resume(p: RunParams, ctx: dict, out: Path, resume: bool, log) -> d
 
 
 def _table_meta(p: RunParams, ctx: dict, run_id: str) -> dict:
-    meta_params = dict(_resume_key(p.to_dict()), box=ctx["L"], mass_mean=float(ctx["m"].mean()),
+    meta_params = dict(p.key_dict(), box=ctx["L"], mass_mean=float(ctx["m"].mean()),
                        mode=p.mode, transient_steps=ctx["t_steps"],
                        granular_version=__version__)  # fmt: skip
     return file_metadata(meta_params, p.threads, run_id)
