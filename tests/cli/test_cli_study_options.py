@@ -1,0 +1,128 @@
+"""The user's path through the command line for what the internals tests cover elsewhere:
+``simulate --target-error`` and the large-dt warning, and the options of ``collect`` and
+``plot`` that the workflow passes (a tiny two-cell study, reduced and collected by
+subprocess, every option on the command line)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+
+import pytest
+
+SMALL = ["--n-grains", "100", "--sample-every", "0.1", "--threads", "1",
+         "--progress-every", "0"]  # fmt: skip
+
+
+def cli(*args, timeout=600):
+    return subprocess.run([sys.executable, "-m", "granular", *map(str, args)],
+                          capture_output=True, text=True, timeout=timeout)  # fmt: skip
+
+
+def ok(r):
+    assert r.returncode == 0, r.stderr
+    assert "Traceback" not in r.stderr, r.stderr
+    return r
+
+
+def rows(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def test_target_error_stops_the_run_early(tmp_path):
+    """A loose --target-error ends a 30-strain run once p^s and s^s are known to 5 % (after
+    --min-strain), says so in run.json, and the tables hold exactly the steps run."""
+    out = tmp_path / "run"
+    ok(cli("simulate", "--out", out, "--e", 0.5, "--nu", 0.6, "--dt", 2e-3, "--strain", 30,
+           "--transient", 1, "--target-error", 0.05, "--min-strain", 2, *SMALL))  # fmt: skip
+    run = json.loads((out / "run.json").read_text())
+    assert run["params"]["target_error"] == 0.05 and run["params"]["min_strain"] == 2.0
+    stop = run["stopped_early"]
+    assert stop is not None, run
+    assert stop["rel_err_p_s"] < 0.05 and stop["rel_err_s_s"] < 0.05
+    full = round((30 + 1) / 2e-3)  # transient + strain at shear rate 1
+    assert run["steps"] < full
+    import pyarrow.parquet as pq
+
+    assert pq.read_metadata(out / "series.parquet").num_rows == run["steps"]
+
+
+def test_large_dt_is_warned_on_stderr_and_recorded(tmp_path):
+    """dt = 0.02 moves grains by more than 5 % of d per step: one warning line on stderr,
+    the same text in run.json's warnings, and the run still completes (exit 0)."""
+    out = tmp_path / "run"
+    r = ok(cli("simulate", "--out", out, "--e", 0.5, "--nu", 0.6, "--dt", 0.02,
+               "--strain", 2, "--transient", 0.5, *SMALL))  # fmt: skip
+    warned = [ln for ln in r.stderr.splitlines() if "warning" in ln and "per step" in ln]
+    assert len(warned) == 1, r.stderr
+    run = json.loads((out / "run.json").read_text())
+    assert any(w in warned[0] for w in run["warnings"]), (warned, run["warnings"])
+
+
+@pytest.fixture(scope="module")
+def tiny_study(tmp_path_factory):
+    """Two sheared cells at one nu (two e) and their elastic run, reduced by subprocess."""
+    root = tmp_path_factory.mktemp("study")
+    eq = root / "eq"
+    ok(cli("simulate", "--out", eq, "--e", 1.0, "--shear-rate", 0, "--nu", 0.7,
+           "--dt", 2e-3, "--time", 2, "--transient", 0.5, *SMALL))  # fmt: skip
+    ok(cli("reduce", eq, "--out", eq / "observables.json"))
+    cells = []
+    for e in (0.0, 0.5):
+        d = root / f"e={e}"
+        ok(cli("simulate", "--out", d, "--e", e, "--nu", 0.7, "--dt", 2e-3, "--strain", 3,
+               "--transient", 1, *SMALL))  # fmt: skip
+        ok(cli("reduce", d, "--equilibrium", eq, "--out", d / "observables.json"))
+        cells.append(d)
+    return root, eq, cells
+
+
+def test_collect_writes_every_table_it_is_asked_for(tiny_study, tmp_path):
+    root, eq, cells = tiny_study
+    t = tmp_path
+    ok(cli("collect", "--cells", *cells, "--equilibrium", eq / "observables.json",
+           "--xi-estimator", "chem", "--out-observables", t / "obs.csv",
+           "--out-collapse", t / "collapse.csv", "--out-equilibrium", t / "eq.csv",
+           "--out-collapse-stats", t / "stats.csv"))  # fmt: skip
+    obs = rows(t / "obs.csv")
+    assert sorted(float(r["e"]) for r in obs) == [0.0, 0.5]
+    assert {float(r["nu"]) for r in obs} == {0.7}
+    assert len(rows(t / "eq.csv")) == 1
+    col = rows(t / "collapse.csv")
+    assert len(col) == 2 and {r["xi_estimator"] for r in col} == {"chem"}
+    stats = rows(t / "stats.csv")
+    assert {"span", "chem", "corr"} <= {r["estimator"] for r in stats}
+
+
+def test_collect_rejects_an_unknown_estimator(tiny_study, tmp_path):
+    root, eq, cells = tiny_study
+    r = cli("collect", "--cells", *cells, "--xi-estimator", "box",
+            "--out-observables", tmp_path / "o.csv")  # fmt: skip
+    assert r.returncode != 0 and "Traceback" not in r.stderr
+    assert "box" in r.stderr and "corr" in r.stderr
+    assert not (tmp_path / "o.csv").exists()
+
+
+@pytest.mark.parametrize(
+    "name, extra",
+    [
+        ("stress_small_e", ["--e-values", "0.5", "0", "--xi-threshold", "1.5"]),
+        ("network", []),
+        ("collapse", ["--xi-estimator", "span"]),
+        ("collapse_estimators", []),
+    ],
+)
+def test_plot_draws_from_collected_tables(tiny_study, tmp_path, name, extra):
+    root, eq, cells = tiny_study
+    t = tmp_path
+    ok(cli("collect", "--cells", *cells, "--equilibrium", eq / "observables.json",
+           "--out-observables", t / "obs.csv", "--out-collapse", t / "collapse.csv",
+           "--out-equilibrium", t / "eq.csv"))  # fmt: skip
+    png = t / f"{name}.png"
+    ok(cli("plot", name, "--observables", t / "obs.csv", "--collapse", t / "collapse.csv",
+           "--equilibrium", t / "eq.csv", *extra, "--out", png))  # fmt: skip
+    assert png.stat().st_size > 10_000  # a drawn figure, not an empty canvas
+    assert png.with_suffix(".pdf").is_file()
