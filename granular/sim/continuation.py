@@ -27,10 +27,14 @@ from pathlib import Path
 import numpy as np
 
 from granular.errors import UserError
+from granular.sim.params import RunParams, default_threads
 
-# parameters that define the physics and numerics of DIR's run: never changed by --continue
-FIXED = ("e", "nu", "dt", "n_grains", "shear_rate", "transient", "T0", "seed", "tol",
-         "max_iter", "sample_every", "polydispersity", "scene", "skin", "omega")  # fmt: skip
+# The identity fields of a run (RunParams, ``key=True``) that --continue may set: how far to
+# go and when to stop. Every other identity field defines the physics and numerics of DIR's
+# run and is never changed by --continue (FIXED, derived so that a new identity field is
+# fixed unless it is named here).
+CONTINUABLE = ("strain", "time", "continue_from", "target_error", "min_strain")
+FIXED = tuple(f.name for f in fields(RunParams) if f.metadata["key"] and f.name not in CONTINUABLE)
 
 
 def _read_run(run_dir: Path) -> dict:
@@ -75,7 +79,6 @@ def continued_params(args):
     and the options that do not change the physics (threads, checkpoints, budgets, an
     adaptive ``--target-error``) from the command line. A physics option given with
     --continue is an error (it would make a run of two parameter sets)."""
-    from granular.sim.params import RunParams, default_threads
 
     run_dir = Path(args.continue_from)
     run = _read_run(run_dir)
