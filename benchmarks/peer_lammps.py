@@ -342,6 +342,243 @@ thermo_modify lost error
     }  # fmt: skip
 
 
+# ----------------------------------------------------------------------------- sweep
+
+
+def collision_time(e: float, k_n: float, m_eff: float = 0.5) -> float:
+    """Duration of a binary collision of the damped linear spring (``coeff_restitution``
+    damping, zeta = -ln e / sqrt(pi^2 + ln^2 e)): pi sqrt(m_eff / k) / sqrt(1 - zeta^2), in
+    1/gamma_dot; m_eff = 1/2 is a pair of grains of diameter 1 (the mean). The force is
+    allowed to turn tensile at the end, which is what makes the restitution exactly e."""
+    ln_e = math.log(e)
+    zeta = -ln_e / math.sqrt(math.pi**2 + ln_e**2)
+    return math.pi * math.sqrt(m_eff / k_n) / math.sqrt(1.0 - zeta**2)
+
+
+def seed_mean(values, errs) -> dict:
+    """Seeds of one (cell, engine, k) combined: the mean, with the error max(seed-scatter
+    SE, block SE of the mean), ``granular.study.convergence.combine_seeds`` (the study's
+    rule)."""
+    from granular.study.convergence import combine_seeds
+
+    m = combine_seeds(values, errs)
+    return {"value": m.value, "err": m.err, "err_seeds": m.err_seeds,
+            "err_blocks": m.err_blocks, "n": m.n}  # fmt: skip
+
+
+def linear_limit(x, y, s) -> dict:
+    """Weighted straight-line fit y = a + b x (errors ``s``), the value at x = 0.
+
+    Returns a, b, their errors, chi2/dof, the weights w_i of a = sum w_i y_i (for the
+    covariance of a with one point: cov(y_i, a) = w_i s_i^2), and ``a_err_scaled`` = a_err x
+    max(1, sqrt(chi2/dof)) (the PDG scale factor, used as the limit's error)."""
+    x, y, s = (np.asarray(v, float) for v in (x, y, s))
+    A = np.stack([np.ones_like(x), x], axis=1) / s[:, None]
+    cov = np.linalg.inv(A.T @ A)
+    coef = cov @ (A.T @ (y / s))
+    chi2 = float(np.sum(((y - coef[0] - coef[1] * x) / s) ** 2))
+    dof = len(x) - 2
+    w = (cov @ (A.T / s[None, :]))[0]  # a = sum_i w_i y_i
+    chi2_dof = chi2 / dof if dof > 0 else math.nan
+    scale = max(1.0, math.sqrt(chi2_dof)) if dof > 0 else 1.0
+    return {"a": float(coef[0]), "a_err": float(math.sqrt(cov[0, 0])), "b": float(coef[1]),
+            "b_err": float(math.sqrt(cov[1, 1])), "chi2": chi2, "dof": dof,
+            "chi2_dof": chi2_dof, "a_err_scaled": float(math.sqrt(cov[0, 0]) * scale),
+            "scale": scale, "w": w.tolist()}  # fmt: skip
+
+
+def parse_cell(text: str) -> tuple[float, float]:
+    try:
+        e, nu = (float(v) for v in text.split(","))
+    except ValueError:
+        raise SystemExit(
+            f"peer_lammps: --cells takes E,NU pairs such as 0.5,0.7; got {text!r}"
+        ) from None
+    if not (0.0 < e <= 1.0) or not (0.0 < nu < 0.9):
+        raise SystemExit(f"peer_lammps: cell {text!r}: need 0 < e <= 1 (LAMMPS' "
+                         "coeff_restitution takes log e) and 0 < nu < 0.9")  # fmt: skip
+    return e, nu
+
+
+OBSERVABLES = ("p_s", "s_s", "T")
+X_VARIABLES = {"contact_time": lambda r: r["contact_time"], "inv_k": lambda r: 1.0 / r["k"]}
+
+
+def run_sweep(lammps_mod, args) -> dict:
+    """Every cell x seed: this engine once (``--gran-dt``), LAMMPS at every ``--k``, from the
+    seed's initial state, the same strain and transient. One JSON line per run is appended
+    to ``<workdir>/runs.jsonl``; runs already there are not redone (an interrupted sweep
+    resumes). Returns the aggregate (``aggregate``)."""
+    from granular.sim.params import RunParams
+    from granular.sim.run import initial_state
+
+    work = Path(args.workdir)
+    work.mkdir(parents=True, exist_ok=True)
+    log = work / "runs.jsonl"
+    done = {}
+    if log.exists():
+        for line in log.read_text().splitlines():
+            r = json.loads(line)
+            done[(r["e"], r["nu"], r["seed"], r["engine"], r["k"])] = r
+    cells = [parse_cell(c) for c in args.cells] if args.cells else [(args.e, args.nu)]
+    seeds = args.seeds if args.seeds else [args.seed]
+    t_start = time.perf_counter()
+    for e, nu in cells:
+        for seed in seeds:
+            a = argparse.Namespace(**{**vars(args), "e": e, "nu": nu, "seed": seed})
+            tag = f"e{e:g}_nu{nu:g}_s{seed}"
+            st = None
+            for engine, k_n in [("granular", None)] + [("lammps", k) for k in args.k]:
+                key = (e, nu, seed, engine, k_n)
+                if key in done:
+                    continue
+                sub = work / tag / (engine if k_n is None else f"lammps_k{k_n:g}")
+                if sub.exists():
+                    import shutil
+
+                    shutil.rmtree(sub)
+                sub.mkdir(parents=True)
+                if engine == "granular":
+                    g = run_granular(a, sub)
+                    r = {k: g.get(k) for k in ("wall_s", "max_overlap", "dt")}
+                    for o in OBSERVABLES:
+                        r[o], r[o + "_err"] = g[o], g.get(o + "_err", math.nan)
+                    r["contact_time"] = math.nan
+                else:
+                    if st is None:
+                        p = RunParams(e=e, nu=nu, dt=args.gran_dt, n_grains=args.n_grains,
+                                      seed=seed, strain=args.strain,
+                                      transient=args.transient)  # fmt: skip
+                        st = initial_state(p)
+                    lm = run_lammps(lammps_mod, a, k_n, st, sub)
+                    r = {k: lm[k] for k in ("wall_s", "dt", "t_contact", "max_overlap_chunks",
+                                            "mean_overlap_chunks_max")}  # fmt: skip
+                    for o in OBSERVABLES:
+                        r[o], r[o + "_err"] = lm[o], lm[o + "_err"]
+                    r["contact_time"] = collision_time(e, k_n)
+                    if not args.keep_series:
+                        (sub / "lammps_series.txt").unlink(missing_ok=True)
+                r.update({"e": e, "nu": nu, "seed": seed, "engine": engine, "k": k_n,
+                          "strain": args.strain, "transient": args.transient,
+                          "wall_s_per_strain": r["wall_s"] / args.strain,
+                          "loadavg_1min": os.getloadavg()[0]})  # fmt: skip
+                done[key] = r
+                with log.open("a") as f:
+                    f.write(json.dumps(r) + "\n")
+                el = time.perf_counter() - t_start
+                print(f"[{el:7.0f} s] {tag} {engine} k={k_n}: "
+                      + ", ".join(f"{o} {r[o]:.4f}+-{r[o + '_err']:.4f}" for o in OBSERVABLES)
+                      + f", {r['wall_s_per_strain']:.2f} s/strain", flush=True)  # fmt: skip
+    runs = [r for r in done.values() if (r["e"], r["nu"]) in cells and r["seed"] in seeds
+            and (r["k"] is None or r["k"] in args.k)]  # fmt: skip
+    return aggregate(runs, args)
+
+
+def aggregate(runs: list[dict], args) -> dict:
+    """Seed means per (cell, engine, k), the LAMMPS value at infinite stiffness per cell and
+    observable, and the deviations from it.
+
+    The limit is the weighted straight-line fit of the seed means against
+    ``--limit-variable`` (``contact_time``: t_c ∝ k^-1/2, the default; ``inv_k``: 1/k, the
+    scaling of a static overlap p/k), over the stiffnesses >= ``--fit-k-min``; the fit in the
+    other variable is kept too, for its chi2/dof. dev = value/limit - 1; its error is the
+    delta method with cov(y_k, a) = w_k s_k^2 for the LAMMPS points that enter the fit (the
+    engine's rows are independent of the fit)."""
+    out = {"cells": []}
+    cells = sorted({(r["e"], r["nu"]) for r in runs})
+    rows = []
+    for e, nu in cells:
+        cr = [r for r in runs if (r["e"], r["nu"]) == (e, nu)]
+        ks = sorted({r["k"] for r in cr if r["engine"] == "lammps"})
+        groups = [("granular", None)] + [("lammps", k) for k in ks]
+        means = {}
+        for eng, k in groups:
+            g = [r for r in cr if r["engine"] == eng and r["k"] == k]
+            if not g:
+                continue
+            m = {"n_seeds": len(g), "seeds": sorted(r["seed"] for r in g),
+                 "wall_s_per_strain": float(np.mean([r["wall_s_per_strain"] for r in g])),
+                 "contact_time": g[0]["contact_time"], "k": k}  # fmt: skip
+            if eng == "lammps":
+                m["max_overlap"] = float(max(r["max_overlap_chunks"] for r in g))
+            for o in OBSERVABLES:
+                m[o] = seed_mean([r[o] for r in g], [r[o + "_err"] for r in g])
+                m[o]["runs"] = [r[o] for r in g]
+            means[(eng, k)] = m
+        cell = {"e": e, "nu": nu, "groups": [{"engine": eng, **m} for (eng, _), m in
+                                             means.items()], "limit": {}}  # fmt: skip
+        kfit = [k for k in ks if k >= args.fit_k_min]
+        for o in OBSERVABLES:
+            lim = {}
+            for name, fx in X_VARIABLES.items():
+                pts = [means[("lammps", k)] for k in kfit]
+                xs = [fx({"contact_time": m["contact_time"], "k": m["k"]}) for m in pts]
+                lim[name] = linear_limit(xs, [m[o]["value"] for m in pts],
+                                         [m[o]["err"] for m in pts])  # fmt: skip
+            cell["limit"][o] = lim
+            best = lim[args.limit_variable]
+            a, sa = best["a"], best["a_err_scaled"]
+            wk = dict(zip(kfit, best["w"], strict=True))
+            for (eng, k), m in means.items():
+                y, sy = m[o]["value"], m[o]["err"]
+                # a point of the fit: its error scaled like the fit's (var(y - a) >= 0)
+                sy_fit = best["scale"] * sy if k in wk else sy
+                cov = wk[k] * sy_fit**2 if k in wk else 0.0
+                dev = y / a - 1.0
+                var = sy_fit**2 / a**2 + y**2 * sa**2 / a**4 - 2.0 * y / a**3 * cov
+                rows.append({"e": e, "nu": nu, "engine": eng,
+                             "k": "nan" if k is None else f"{k:g}",
+                             "contact_time": m["contact_time"], "n_seeds": m["n_seeds"],
+                             "wall_s_per_strain": m["wall_s_per_strain"], "observable": o,
+                             "value": y, "err": sy, "dev_from_limit": dev,
+                             "dev_from_limit_err": math.sqrt(max(var, 0.0))})  # fmt: skip
+            rows.append({"e": e, "nu": nu, "engine": "lammps", "k": "inf", "contact_time": 0.0,
+                         "n_seeds": min(m["n_seeds"] for (eng, k), m in means.items()
+                                        if eng == "lammps"),
+                         "wall_s_per_strain": math.nan, "observable": o, "value": a,
+                         "err": sa, "dev_from_limit": 0.0,
+                         "dev_from_limit_err": 0.0})  # fmt: skip
+        out["cells"].append(cell)
+    out["rows"] = rows
+    return out
+
+
+CSV_COLUMNS = ("e", "nu", "engine", "k", "contact_time", "n_seeds", "wall_s_per_strain",
+               "observable", "value", "err", "dev_from_limit", "dev_from_limit_err")  # fmt: skip
+
+
+def write_csv(path: Path, rows: list[dict]) -> None:
+    """The peer table (benchmarks/README.md, "Peer with seeds"): one row per (cell, engine,
+    k, observable); k = "inf" is the extrapolated LAMMPS row, "nan" this engine's."""
+
+    def fmt(v):
+        if isinstance(v, str):
+            return v
+        if isinstance(v, float) and not math.isfinite(v):
+            return "nan"
+        return f"{v:.10g}" if isinstance(v, float) else str(v)
+
+    lines = [",".join(CSV_COLUMNS)]
+    lines += [",".join(fmt(r[c]) for c in CSV_COLUMNS) for r in rows]
+    path.write_text("\n".join(lines) + "\n")
+
+
+def print_summary(agg: dict, args) -> None:
+    for cell in agg["cells"]:
+        print(f"cell (e, nu) = ({cell['e']:g}, {cell['nu']:g})")
+        for o in OBSERVABLES:
+            lim = cell["limit"][o]
+            print(f"  {o}: LAMMPS limit " + "; ".join(
+                f"{n}: {f['a']:.4f} +- {f['a_err_scaled']:.4f} (chi2/dof {f['chi2_dof']:.2f})"
+                for n, f in lim.items()))  # fmt: skip
+        for r in agg["rows"]:
+            if (r["e"], r["nu"]) == (cell["e"], cell["nu"]):
+                print(f"    {r['engine']:8s} k={r['k']:>5s} {r['observable']:4s} "
+                      f"{r['value']:9.4f} +- {r['err']:.4f}  dev {100 * r['dev_from_limit']:+6.2f}"
+                      f" +- {100 * r['dev_from_limit_err']:.2f} %  "
+                      f"{r['wall_s_per_strain']:.3g} s/strain")  # fmt: skip
+
+
 # ----------------------------------------------------------------------------- main
 
 
@@ -394,12 +631,36 @@ def main(argv=None):
     ap.add_argument("--skip-granular", action="store_true")
     ap.add_argument("--workdir", default=None, help="keep the run files here (default: temp)")
     ap.add_argument("--json", default=None)
+    sw = ap.add_argument_group(
+        "sweep (seeds x stiffnesses x cells, the infinite-stiffness limit; "
+        "chosen by --seeds or --cells)"
+    )
+    sw.add_argument("--cells", nargs="+", default=None, metavar="E,NU",
+                    help="cells of the sweep (default: --e, --nu)")  # fmt: skip
+    sw.add_argument("--seeds", type=int, nargs="+", default=None,
+                    help="seeds of the sweep (default: --seed)")  # fmt: skip
+    sw.add_argument("--csv", default=None, help="write the sweep's table here")
+    sw.add_argument("--limit-variable", choices=sorted(X_VARIABLES), default="contact_time",
+                    help="abscissa of the line extrapolated to infinite stiffness")  # fmt: skip
+    sw.add_argument("--fit-k-min", type=float, default=0.0,
+                    help="stiffnesses below this are left out of the fit")  # fmt: skip
+    sw.add_argument("--keep-series", action="store_true",
+                    help="keep LAMMPS' series files (large) in the workdir")  # fmt: skip
     args = ap.parse_args(argv)
+    sweep = args.cells is not None or args.seeds is not None
+    if sweep:
+        for c in args.cells or []:
+            parse_cell(c)
+        if any(k <= 0 for k in args.k) or len(args.k) < 3:
+            raise SystemExit(f"peer_lammps: a sweep needs >= 3 stiffnesses > 0 (a line and "
+                             f"its chi2); got --k {' '.join(map(str, args.k))}")  # fmt: skip
 
     lammps_mod, why = load_lammps()
     if lammps_mod is None:
         print(f"peer_lammps: skipped: {why}")
         return None
+    if sweep:
+        return main_sweep(lammps_mod, args, argv)
 
     from granular.sim.params import RunParams
     from granular.sim.run import initial_state
@@ -500,6 +761,45 @@ def main(argv=None):
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=2) + "\n")
     return out
+
+
+def main_sweep(lammps_mod, args, argv) -> dict:
+    import datetime
+    import platform
+
+    probe = lammps_mod.lammps(cmdargs=["-log", "none", "-screen", "none", "-nocite"])
+    version = probe.version()
+    probe.close()
+    with tempfile.TemporaryDirectory(prefix="peer_lammps_") as tmp:
+        if args.workdir is None:
+            args.workdir = tmp
+        t0 = time.perf_counter()
+        agg = run_sweep(lammps_mod, args)
+        wall = time.perf_counter() - t0
+        runs = [json.loads(x) for x in (Path(args.workdir) / "runs.jsonl").read_text().splitlines()]
+    print_summary(agg, args)
+    meta = {
+        "command": " ".join(["benchmarks/peer_lammps.py"] + list(sys.argv[1:] if argv is None
+                                                               else argv)),
+        "date_utc": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+        "machine": {"node": platform.node(),
+                    "processor": platform.processor() or platform.machine(),
+                    "cpu_count": os.cpu_count(), "python": platform.python_version(),
+                    "note": "one MPI rank, one thread, nice; other jobs shared the machine"},
+        "lammps_version": version,
+        "n_grains": args.n_grains, "strain": args.strain, "transient": args.transient,
+        "seeds": args.seeds or [args.seed], "cells": args.cells or [f"{args.e},{args.nu}"],
+        "k": args.k, "granular_dt": args.gran_dt, "lammps_dt_frac": args.dt_frac,
+        "limit_variable": args.limit_variable, "fit_k_min": args.fit_k_min,
+        "wall_s_this_invocation": wall,
+        "aggregate": agg["cells"], "runs": runs,
+    }  # fmt: skip
+    meta["lammps_dt"] = {f"{k:g}": sorted({r["dt"] for r in runs if r["k"] == k}) for k in args.k}
+    if args.csv:
+        write_csv(Path(args.csv), agg["rows"])
+    if args.json:
+        Path(args.json).write_text(json.dumps(meta, indent=1) + "\n")
+    return meta
 
 
 if __name__ == "__main__":
