@@ -24,6 +24,10 @@ COMMANDS = {
     "collect": ("granular.commands.collect", "collect observables of many cells into tables"),
     "plot": ("granular.commands.plot", "draw one of the study's figures"),
     "export": ("granular.commands.export", "export a cell's tables for other programs"),
+    "tolerance-replay": (
+        "granular.commands.tolerance_replay",
+        "replay recorded steps at every solver tolerance against an exact solve",
+    ),
 }
 
 

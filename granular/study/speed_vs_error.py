@@ -27,6 +27,7 @@ import math
 import re
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 from granular.errors import UserError
@@ -126,3 +127,86 @@ def speed_vs_error_table(dirs) -> pd.DataFrame:
                 )
     df = df.sort_values(["e", "nu", "dt", "tol"]).reset_index(drop=True)
     return df[COLUMNS]
+
+
+# ---------------------------------------------------------------- the advice ---------------
+
+#: the regimes of the advice (config ``speed_vs_error.cells``; the same three cells as the
+#: tolerance replay and the dt-bias table)
+REGIMES = {(0.5, 0.3): "dilute", (0.5, 0.7): "dense", (0.0, 0.79): "near jamming"}
+#: the largest distance in (e, nu) at which a replayed cell stands for a study cell
+CELL_MATCH = 0.02
+ADVICE_COLUMNS = [
+    "regime", "e", "nu", "dt_values", "dt_enough", "dt_enough_p_s", "dt_enough_s_s",
+    "dt_enough_z", "dt_enough_lhs_p", "dt_rel_err_p_s", "dt_rel_err_s_s", "tol_values",
+    "tol_enough", "tol_p_s_err", "tol_s_s_err", "tol_rel_err_p_s", "tol_rel_err_s_s",
+    "tol_cpu_us_per_step", "err_source",
+]  # fmt: skip
+
+
+def _largest_enough(values, enough) -> float:
+    """The largest value whose ``enough`` holds together with that of every smaller value
+    (NaN if the smallest already fails)."""
+    order = np.argsort(values)
+    v, ok = np.asarray(values, float)[order], np.asarray(enough, bool)[order]
+    n = len(ok) if ok.all() else int(np.argmin(ok))
+    return float(v[n - 1]) if n else math.nan
+
+
+def advice_table(dt_bias: pd.DataFrame, tol_table: pd.DataFrame) -> pd.DataFrame:
+    """The advice derived from the speed-vs-error study (issue 16 item 5), one row per cell
+    of ``dt_bias`` (``dt_bias.csv``, granular.study.convergence) matched to the nearest cell
+    of ``tol_table`` (``tolerance_replay.csv``, granular.study.tolerance_replay):
+
+    ``dt_enough_<q>``  the largest dt whose relative bias |q(dt) - q(0)| / |q(0)| against
+                       the dt -> 0 extrapolation is below one default run's relative
+                       statistical error of q at that dt (``rel_err_one_run``: the block
+                       error times the seeds' scale, ``convergence.error_scale``), every
+                       smaller dt also below (NaN: not even the smallest);
+    ``dt_enough``      the smaller of ``dt_enough_p_s`` and ``dt_enough_s_s`` (the stresses;
+                       z and lhs_p are listed but do not enter, their bias being mostly
+                       the dt dependence of the long-lived contacts' definition);
+    ``dt_rel_err_*``   that one-run error at ``dt_enough`` (at the smallest dt if none);
+    ``tol_enough``     the largest replayed tol whose stress errors (and every smaller
+                       tol's) are below one default run's seed-scaled error of p^s and
+                       s^s (``tol_rel_err_*``); ``tol_p_s_err, tol_s_s_err`` its errors and
+                       ``tol_cpu_us_per_step`` its solve's CPU time;
+    ``dt_values, tol_values``  what was measured, ``;``-joined, increasing."""
+    rows = []
+    cells = list(dt_bias.groupby(["e", "nu"]).groups) if len(dt_bias) else []
+    order = list(REGIMES)
+    cells.sort(key=lambda c: (order.index(c) if c in order else len(order), c))
+    have = tol_table[["e", "nu"]].drop_duplicates().to_numpy(float) if len(tol_table) else None
+    for e, nu in cells:
+        cell = dt_bias[(dt_bias["e"] == e) & (dt_bias["nu"] == nu)]
+        row = {"regime": REGIMES.get((float(e), float(nu)), ""), "e": e, "nu": nu}
+        dts = sorted(cell["dt"].unique())
+        row["dt_values"] = ";".join(f"{d:g}" for d in dts)
+        for q in ("p_s", "s_s", "z", "lhs_p"):
+            sub = cell[cell["observable"] == q]
+            row[f"dt_enough_{q}"] = (
+                _largest_enough(sub["dt"], sub["enough"]) if len(sub) else math.nan
+            )
+        both = (row["dt_enough_p_s"], row["dt_enough_s_s"])  # NaN (none enough) wins
+        row["dt_enough"] = min(both) if all(map(math.isfinite, both)) else math.nan
+        at = row["dt_enough"] if math.isfinite(row["dt_enough"]) else (dts[0] if dts else math.nan)
+        for q in ("p_s", "s_s"):
+            sub = cell[(cell["observable"] == q) & np.isclose(cell["dt"], at)]
+            row[f"dt_rel_err_{q}"] = float(sub["rel_err_one_run"].iloc[0]) if len(sub) else math.nan
+        row.update({k: math.nan for k in ADVICE_COLUMNS if k.startswith("tol_")})
+        row["tol_values"], row["err_source"] = "", ""
+        d2 = (have[:, 0] - e) ** 2 + (have[:, 1] - nu) ** 2 if have is not None else None
+        if d2 is not None and d2.min() <= CELL_MATCH**2:  # a replay of this cell
+            te, tnu = have[int(np.argmin(d2))]
+            g = tol_table[(tol_table["e"] == te) & (tol_table["nu"] == tnu)].sort_values("tol")
+            row["tol_values"] = ";".join(f"{t:g}" for t in g["tol"])
+            row["tol_enough"] = _largest_enough(g["tol"], g["enough"])
+            row["tol_rel_err_p_s"] = float(g["rel_err_one_run"].iloc[0])
+            row["tol_rel_err_s_s"] = float(g["rel_err_one_run_s"].iloc[0])
+            row["err_source"] = str(g["err_source"].iloc[0])
+            if math.isfinite(row["tol_enough"]):
+                r = g[np.isclose(g["tol"], row["tol_enough"])].iloc[0]
+                row["tol_p_s_err"], row["tol_s_s_err"] = r["p_s_err"], r["s_s_err"]
+                row["tol_cpu_us_per_step"] = r["cpu_us_per_step"]
+        rows.append(row)
+    return pd.DataFrame(rows, columns=ADVICE_COLUMNS)

@@ -64,9 +64,26 @@ over the steps; ``p_s_err, s_s_err`` the stress error ``mean_k |p_k - p_k,ref| /
 mean_k |p_k,ref|`` (per-step error relative to the mean stress; an upper bound on the bias
 of a run's average); ``p_s_bias, s_s_bias`` the signed ``mean_k (p_k - p_k,ref) / mean_k
 |p_k,ref|``; ``comp_median, comp_max`` over the steps (engine's residual);
-``unconverged`` steps; ``rel_err_one_run`` the relative statistical error of p^s of one
-default run of that cell and ``err_source`` where it came from; ``enough``: ``p_s_err`` and
-``s_s_err`` are both below ``rel_err_one_run``.
+``unconverged`` steps; ``rel_err_one_run`` and ``rel_err_one_run_s`` the relative
+statistical errors of p^s and s^s of one default run of that cell and ``err_source`` where
+they came from; ``enough``: ``p_s_err < rel_err_one_run`` and ``s_s_err <
+rel_err_one_run_s``.
+
+**Which statistical error** (:func:`study_errors`). The errors that decide "enough" are
+those of one run of the default study, as the seeds measured them: the study's
+``convergence_points.csv`` gives per (e, nu, observable, dt) ``err_one_run``, the mean block
+error of one run times the observable's seed scale (``granular.study.convergence.
+error_scale``: max(1, sqrt of the pooled Birge ratio of the multi-seed groups), so 1.5-2x
+the block error where the seeds found the block errors too small). The cell nearest each
+replayed cell and the dt nearest the replay's dt are taken, relative to |value|. Without
+that table (``granular tolerance-replay`` without ``--error-table``) the recording run's
+own block error of p^s is used for both, with the seed scale of a points table if given
+(``--error-scale``), else 1; ``err_source`` says which.
+
+**The command** (``granular tolerance-replay``, :func:`replay_cells`): records and replays
+the cells, writes the per-step table and the summary table (CSV, atomically) and, beside
+each, ``<name>.json``: the parameters, the library version, the numba thread count, the
+CPU and wall time of the replay.
 
 Caveat: each replay starts from the warm start of the recording run (at ``run_tol``); a run
 at another tol carries its own, less or more accurate, warm start from step to step.
@@ -76,6 +93,7 @@ from __future__ import annotations
 
 import math
 import time
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -112,7 +130,7 @@ TABLE_COLUMNS = [
     "e", "nu", "dt", "N", "tol", "steps", "cpu_us_per_step", "sweeps_mean",
     "imp_err_l2_median", "imp_err_l2_max", "imp_err_max_median", "p_s_err", "s_s_err",
     "p_s_bias", "s_s_bias", "comp_median", "comp_max", "unconverged", "rel_err_one_run",
-    "err_source", "enough",
+    "rel_err_one_run_s", "err_source", "enough",
 ]  # fmt: skip
 
 
@@ -499,29 +517,42 @@ def measure_step(problem: Problem, ref: dict, tols=TOLS, timing=True, **time_kw)
     return rows
 
 
+def _rel(diff: float, ref: float) -> float:
+    """``diff / ref``; 0 where both vanish (steps without any contact: every tol gives the
+    exact P = 0), NaN where only ``ref`` does."""
+    if ref == 0:
+        return 0.0 if diff == 0 else math.nan
+    return float(diff / ref)
+
+
 def summarise(steps: pd.DataFrame, rel_err_one_run: dict | None = None) -> pd.DataFrame:
     """The summary table (:data:`TABLE_COLUMNS`) of the per-step table. ``rel_err_one_run``
-    maps ``(e, nu)`` to ``(relative error of p^s of one default run, source)``; missing
-    cells get NaN (then ``enough`` is False)."""
+    maps ``(e, nu)`` to ``(relative error of p^s of one default run, source)`` or to
+    ``(error of p^s, error of s^s, source)`` (:func:`study_errors`); with one number it
+    stands for both. Missing cells get NaN (then ``enough`` is False)."""
     rel_err_one_run = rel_err_one_run or {}
     rows = []
     for (e, nu, dt, n, tol), g in steps.groupby(["e", "nu", "dt", "N", "tol"]):
         pref = np.abs(g["p_s_ref"]).mean()
         sref = np.abs(g["s_s_ref"]).mean()
-        err, src = rel_err_one_run.get((e, nu), (math.nan, ""))
-        p_err = float(np.abs(g["p_s"] - g["p_s_ref"]).mean() / pref)
-        s_err = float(np.abs(g["s_s"] - g["s_s_ref"]).mean() / sref)
+        got = rel_err_one_run.get((e, nu), (math.nan, ""))
+        err, err_s, src = got if len(got) == 3 else (got[0], got[0], got[1])
+        p_err, s_err = (
+            _rel(np.abs(g["p_s"] - g["p_s_ref"]).mean(), pref),
+            _rel(np.abs(g["s_s"] - g["s_s_ref"]).mean(), sref),
+        )
         rows.append({
             "e": e, "nu": nu, "dt": dt, "N": n, "tol": tol, "steps": len(g),
             "cpu_us_per_step": 1e6 * g["cpu_s"].mean(), "sweeps_mean": g["sweeps"].mean(),
             "imp_err_l2_median": g["imp_err_l2"].median(), "imp_err_l2_max": g["imp_err_l2"].max(),
             "imp_err_max_median": g["imp_err_max"].median(), "p_s_err": p_err, "s_s_err": s_err,
-            "p_s_bias": float((g["p_s"] - g["p_s_ref"]).mean() / pref),
-            "s_s_bias": float((g["s_s"] - g["s_s_ref"]).mean() / sref),
+            "p_s_bias": _rel((g["p_s"] - g["p_s_ref"]).mean(), pref),
+            "s_s_bias": _rel((g["s_s"] - g["s_s_ref"]).mean(), sref),
             "comp_median": g["comp"].median(), "comp_max": g["comp"].max(),
             "unconverged": int((~g["converged"].astype(bool)).sum()),
-            "rel_err_one_run": err, "err_source": src,
-            "enough": bool(np.isfinite(err) and p_err < err and s_err < err),
+            "rel_err_one_run": err, "rel_err_one_run_s": err_s, "err_source": src,
+            "enough": bool(np.isfinite(err) and np.isfinite(err_s) and p_err < err
+                           and s_err < err_s),
         })  # fmt: skip
     return pd.DataFrame(rows, columns=TABLE_COLUMNS)
 
@@ -541,6 +572,112 @@ def largest_enough_tol(table: pd.DataFrame) -> pd.DataFrame:
                      "s_s_err": r["s_s_err"] if n else math.nan,
                      "cpu_us_per_step": r["cpu_us_per_step"] if n else math.nan})  # fmt: skip
     return pd.DataFrame(rows)
+
+
+# ---------------------------------------------------------------- the command's pieces ---
+
+
+def replay_cells(cells, tols=TOLS, steps=30, every=333, transient=5.0, dt=1e-3,
+                 n_grains=500, seed=0, run_tol=1e-4, batches=5, batch_s=0.02,
+                 log=None) -> tuple[pd.DataFrame, dict]:  # fmt: skip
+    """Record ``steps`` steps of each cell (:func:`record_steps`), replay each at every tol
+    and solve it exactly (:func:`measure_step`).
+
+    Returns ``(steps_table, own)``: the per-step table (:data:`STEP_COLUMNS`) and, per
+    cell, the recording run's relative block error of p^s (:func:`one_run_error`). Raises
+    :class:`ArithmeticError` if a replay at the run's own tol does not reproduce the run's
+    impulses bit for bit (the capture would not be faithful)."""
+    rows, own = [], {}
+    for e, nu in cells:
+        t0 = time.time()
+        recs, p_s = record_steps(e, nu, dt=dt, n_grains=n_grains, seed=seed,
+                                 transient=transient, k_steps=steps, every=every,
+                                 tol=run_tol)  # fmt: skip
+        own[(e, nu)] = one_run_error(p_s)
+        if log is not None:
+            print(f"e={e:g} nu={nu:g}: recorded {len(recs)} steps in {time.time() - t0:.1f} s;"
+                  f" recording run's block error of p^s {own[(e, nu)]:.3g}", file=log,
+                  flush=True)  # fmt: skip
+        for s in recs:
+            s["nu"] = nu
+            pb = prepare(s)
+            r = pb.replay(s["tol"], max_iter=s["max_iter"])
+            sel = r["P"] > 0
+            if not (sel.sum() == s["own_P"].size and (r["P"][sel] == s["own_P"]).all()):
+                raise ArithmeticError(f"e={e:g} nu={nu:g} step {s['step']}: the replay at "
+                                      "the run's tol differs from the run")  # fmt: skip
+            ref = reference_solve(s)
+            rows += measure_step(pb, ref, tols=tols, batch_s=batch_s, batches=batches)
+            if log is not None:
+                last = rows[-1]
+                print(f"  step {s['step']}: K = {ref['P'].size}, active {last['n_active']}, "
+                      f"cond(W) {ref['cond']:.3g}; tol {last['tol']:g}: impulse error "
+                      f"{last['imp_err_l2']:.2e}", file=log, flush=True)  # fmt: skip
+    return pd.DataFrame(rows, columns=STEP_COLUMNS), own
+
+
+def _nearest(values: np.ndarray, target: float) -> float:
+    return float(values[int(np.argmin(np.abs(values - target)))])
+
+
+def study_errors(points: pd.DataFrame, cells, dt: float) -> dict:
+    """Per cell, ``(rel. error of p^s, rel. error of s^s, source)`` of one default run
+    from a ``convergence_points.csv`` table (module docstring: ``err_one_run / |value|``,
+    seed-scaled), at the nearest study cell and the nearest dt. Cells the table cannot
+    match (no p^s or s^s row) are left out."""
+    out = {}
+    if points is None or not len(points):
+        return out
+    have = points[["e", "nu"]].drop_duplicates().to_numpy(float)
+    for e, nu in cells:
+        d2 = (have[:, 0] - e) ** 2 + (have[:, 1] - nu) ** 2
+        ce, cnu = have[int(np.argmin(d2))]
+        cell = points[np.isclose(points["e"], ce) & np.isclose(points["nu"], cnu)]
+        errs = []
+        for key in ("p_s", "s_s"):
+            sub = cell[cell["observable"] == key]
+            if not len(sub):
+                break
+            r = sub[np.isclose(sub["dt"], _nearest(sub["dt"].to_numpy(float), dt))].iloc[0]
+            errs.append((float(r["err_one_run"]) / abs(float(r["value"])), float(r["dt"]),
+                         float(r["error_scale"])))  # fmt: skip
+        if len(errs) == 2:
+            src = (
+                f"one study run at e={ce:g} nu={cnu:g} dt={errs[0][1]:g}: block error x "
+                f"seed scale ({errs[0][2]:.3g} p^s, {errs[1][2]:.3g} s^s)"
+            )
+            out[(e, nu)] = (errs[0][0], errs[1][0], src)
+    return out
+
+
+def own_errors(own: dict, scale_p: float = 1.0, scale_s: float = 1.0) -> dict:
+    """:func:`summarise`'s errors from the recording runs' block errors of p^s (``own``),
+    times the seed scales of p^s and s^s (1 when the study's are not given)."""
+    src = f"recording run's block error of p^s x seed scale ({scale_p:.3g} p^s, {scale_s:.3g} s^s)"
+    return {c: (v * scale_p, v * scale_s, src) for c, v in own.items()}
+
+
+def write_table(df: pd.DataFrame, path, meta: dict, float_format="%.10g") -> list[Path]:
+    """Write ``df`` as CSV (``float_format``, NaN empty) and ``meta`` as ``<stem>.json`` beside it,
+    each through a temporary file renamed into place, the CSV last; on failure neither
+    temporary file is left. Returns the written paths."""
+    import json
+    import os
+
+    path = Path(path)
+    side = path.with_suffix(".json")
+    tmps = [path.with_name(f".{path.name}.{os.getpid()}.tmp"),
+            side.with_name(f".{side.name}.{os.getpid()}.tmp")]  # fmt: skip
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        df.to_csv(tmps[0], index=False, float_format=float_format)
+        tmps[1].write_text(json.dumps(meta, indent=1, default=str) + "\n")
+        os.replace(tmps[1], side)
+        os.replace(tmps[0], path)
+    finally:
+        for t in tmps:
+            t.unlink(missing_ok=True)
+    return [path, side]
 
 
 # ---------------------------------------------------------------- figure ------------------
