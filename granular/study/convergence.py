@@ -51,10 +51,11 @@ Tables (``granular collect --runs ... --out-convergence ...``; lists in a CSV ce
     ``chi2_dof``.
 ``convergence_points.csv``  (:data:`POINT_COLUMNS`)
     one row per (e, nu, observable, dt): the seed combination (value, err and its two
-    candidates, n_seeds, the scale), a single run's error, wall time per unit strain, the
-    fit at that dt, the pull (value - fit)/err, and the bias value - extrapolated with its
-    error (the point is one of the fit's inputs: var = err^2 + var(y0) - 2 c err^2, c the
-    point's coefficient in y0).
+    candidates, n_seeds, the scale), ``in_fit`` (the point entered the limit's fit; False
+    where its error is no estimate, see :func:`richardson`), a single run's error, wall
+    time per unit strain, the fit at that dt, the pull (value - fit)/err, and the bias
+    value - extrapolated with its error (the point is one of the fit's inputs: var = err^2 +
+    var(y0) - 2 c err^2, c the point's coefficient in y0).
 ``seed_consistency.csv``  (:data:`SEED_COLUMNS`)
     per observable: how often two seeds of one (e, nu, dt) differ by more than 2 and 3
     sigma, against the expected count, with the raw block errors and with the scaled ones.
@@ -100,7 +101,7 @@ CONVERGENCE_COLUMNS = [
     "chi2_dof",
 ]  # fmt: skip
 POINT_COLUMNS = [
-    "e", "nu", "observable", "dt", "n_seeds", "value", "err", "err_seeds", "err_blocks",
+    "e", "nu", "observable", "dt", "n_seeds", "in_fit", "value", "err", "err_seeds", "err_blocks",
     "error_scale", "err_one_run", "wall_per_strain", "fit", "pull", "bias", "bias_err",
 ]  # fmt: skip
 SEED_COLUMNS = [
@@ -119,6 +120,10 @@ COLLAPSE_STAT_COLUMNS = [
 P_GT2 = math.erfc(2.0 / math.sqrt(2.0))  # P(|N(0,1)| > 2) = 0.0455
 P_GT3 = math.erfc(3.0 / math.sqrt(2.0))  # P(|N(0,1)| > 3) = 0.0027
 FIRST_ORDER_REJECT_P = 0.01  # chi^2 p-value below which the first-order fit is rejected
+# a standard error at or below this fraction of |value| is round-off on an influence series
+# that vanishes identically (:func:`valid_errors`), not an estimate; a block error of a run
+# of at most ~1e6 samples is never known to be this small
+ERR_ROUNDOFF = 1e-9
 
 
 # ---------------------------------------------------------------- fits --------------------
@@ -131,7 +136,8 @@ class Fit:
     ``extrapolated`` = beta_0 and ``err`` its standard error (from the covariance, not
     rescaled by chi^2); ``slope`` = beta_1 (NaN for order 0); ``chi2`` and ``dof`` = n -
     order - 1 (``chi2_dof`` NaN when dof = 0); ``coef`` the weights c_i with beta_0 =
-    sum_i c_i y_i, shape (n,), for the covariance of a point with the limit."""
+    sum_i c_i y_i over the points that entered (``used``), for the covariance of a point
+    with the limit."""
 
     extrapolated: float
     err: float
@@ -141,6 +147,8 @@ class Fit:
     coef: np.ndarray
     order: int
     higher: tuple = ()  # beta_2, beta_3, ... of a fit above first order
+    # over the n inputs, the points that entered the fit (shape (n,)); None: no fit
+    used: np.ndarray | None = None
 
     @property
     def chi2_dof(self) -> float:
@@ -167,34 +175,53 @@ class Fit:
 _NAN_FIT = Fit(math.nan, math.nan, math.nan, math.nan, 0, np.zeros(0), 1)
 
 
+def valid_errors(values, errs) -> np.ndarray:
+    """Mask, shape (n,), of the standard errors that are estimates: finite and above
+    :data:`ERR_ROUNDOFF` |value|. A block error at or below that is zero by construction,
+    not by measurement: the estimator's influence series vanishes identically (every sampled
+    step gives the same ratio, e.g. z = 1 where every long-lived contact is an isolated
+    pair), up to round-off. It says nothing of the run-to-run spread."""
+    x = np.asarray(values, float).ravel()
+    s = np.asarray(errs, float).ravel()
+    with np.errstate(invalid="ignore"):
+        return np.isfinite(s) & (s > ERR_ROUNDOFF * np.nan_to_num(np.abs(x)))
+
+
 def richardson(dt, y, err, order: int = 1) -> Fit:
     """Extrapolate y(dt) to dt = 0 by a weighted least-squares polynomial of ``order`` in dt.
 
     ``dt``, ``y``, ``err``: arrays of shape (n,), dt > 0. Points with a non-finite y are
-    dropped. With every err finite and > 0 the fit is weighted by 1/err^2 and beta_0's
-    error is sqrt(Cov_00) with Cov = (A^T W A)^-1 (A the Vandermonde matrix 1, dt, ...);
-    chi^2 = sum ((y - fit)/err)^2. If some err is missing or 0 and the y differ, the fit is
-    unweighted and its errors NaN; identical y give that value with error 0 (a quantity
-    clipped to a bound at every dt, e.g. rhs = 0 where xi/xi_el <= 1). Fewer than
-    order + 1 points: the fit drops to the highest order the points allow (two points: the
-    line through them; one: NaN, as a single dt says nothing of the limit)."""
+    dropped. The fit is weighted by 1/err^2 over the points whose error is an estimate
+    (:func:`valid_errors`); beta_0's error is sqrt(Cov_00) with Cov = (A^T W A)^-1 (A the
+    Vandermonde matrix 1, dt, ...); chi^2 = sum ((y - fit)/err)^2. A point without a valid
+    error (NaN, 0, or round-off) is left out while two or more points with valid errors
+    remain: an unknown error is treated as an infinite one (weight 0), since any finite
+    weight would invent its precision and a zero error would force the fit through it.
+    ``Fit.used`` marks, over the n inputs, the points that entered. With fewer than two
+    valid errors: identical y whose errors are all exactly 0 give that value with error 0
+    (a quantity clipped to a bound at every dt, e.g. rhs = 0 where xi/xi_el <= 1); else
+    the unweighted fit through every finite point with error NaN (a limit without an
+    error: undetermined). Fewer points than order + 1: the fit drops to the highest order
+    they allow (two points: the line through them; one: NaN, as a single dt says nothing of
+    the limit)."""
     dt, y, err = (np.asarray(a, float).ravel() for a in (dt, y, err))
     if not dt.shape == y.shape == err.shape:
         raise ValueError("dt, y and err must have the same length")
-    ok = np.isfinite(dt) & np.isfinite(y)
-    dt, y, err = dt[ok], y[ok], err[ok]
+    finite = np.isfinite(dt) & np.isfinite(y)
+    valid = finite & valid_errors(y, err)
+    weighted = int(valid.sum()) >= 2
+    used = valid if weighted else finite
+    dt, y, err = dt[used], y[used], err[used]
     n = len(y)
     if n < 2:
         return _NAN_FIT
     order = min(int(order), n - 1)
-    weighted = bool(np.all(np.isfinite(err)) and np.all(err > 0))
-    if not weighted and np.all(y == y[0]):
+    if not weighted and np.all(y == y[0]) and np.all(err == 0.0):
         coef = np.zeros(n)
         coef[0] = 1.0
-        return Fit(float(y[0]), 0.0, 0.0, math.nan, n - order - 1, coef, order)
+        return Fit(float(y[0]), 0.0, 0.0, math.nan, n - order - 1, coef, order, (), used)
     # Solved through the SVD of sqrt(W) A with dt in units of its largest value, which stays
-    # well conditioned when the errors differ by many decades (a quantity pinned at a bound
-    # at one dt, e.g. z = 1 with error 1e-11, next to an ordinary point).
+    # well conditioned when the errors differ by many decades.
     scale = float(np.max(np.abs(dt))) or 1.0
     A = np.vander(dt / scale, order + 1, increasing=True)  # columns 1, dt, dt^2, ...
     sw = 1.0 / err if weighted else np.ones(n)
@@ -210,7 +237,7 @@ def richardson(dt, y, err, order: int = 1) -> Fit:
     e0 = math.sqrt(max(cov[0, 0], 0.0)) if weighted else math.nan
     beta = beta / scale ** np.arange(order + 1)
     higher = tuple(float(b) for b in beta[2:])
-    return Fit(float(beta[0]), e0, float(beta[1]), chi2, dof, coef, order, higher)
+    return Fit(float(beta[0]), e0, float(beta[1]), chi2, dof, coef, order, higher, used)
 
 
 # ---------------------------------------------------------------- seeds -------------------
@@ -231,9 +258,11 @@ def combine_seeds(values, errs, scale: float = 1.0) -> SeedMean:
     """Mean of k seeds' values with error max(seed-scatter SE, scaled block SE of the mean).
 
     ``values``, ``errs``: shape (k,), the runs' values and block standard errors; non-finite
-    values are dropped, a non-finite error counts as unknown (the block term is then NaN and
-    the seed term alone is used). ``scale`` multiplies the block errors (see
-    :func:`error_scale`)."""
+    values are dropped; an error that is no estimate (:func:`valid_errors`: NaN, 0 or
+    round-off) makes the block term NaN, and the seed term alone is used. ``scale``
+    multiplies the block errors (see :func:`error_scale`). Neither term valid: error 0 if
+    the seeds agree exactly and every block error is exactly 0 (a quantity clipped to a
+    bound), else NaN (unknown)."""
     x = np.asarray(values, float).ravel()
     s = np.asarray(errs, float).ravel()
     ok = np.isfinite(x)
@@ -243,22 +272,30 @@ def combine_seeds(values, errs, scale: float = 1.0) -> SeedMean:
         return SeedMean(math.nan, math.nan, math.nan, math.nan, 0)
     mean = float(np.mean(x))
     seed_se = float(np.std(x, ddof=1) / math.sqrt(k)) if k >= 2 else math.nan
-    block_se = float(scale * math.sqrt(np.sum(s**2)) / k) if np.all(np.isfinite(s)) else math.nan
-    cands = [v for v in (seed_se, block_se) if math.isfinite(v)]
-    return SeedMean(mean, max(cands) if cands else math.nan, seed_se, block_se, k)
+    block_ok = bool(np.all(valid_errors(x, s)))
+    block_se = float(scale * math.sqrt(np.sum(s**2)) / k) if block_ok else math.nan
+    cands = [v for v in (seed_se, block_se) if valid_errors([mean], [v])[0]]
+    if cands:
+        err = max(cands)
+    elif np.all(s == 0.0) and np.all(x == x[0]):
+        err = 0.0
+    else:
+        err = math.nan
+    return SeedMean(mean, err, seed_se, block_se, k)
 
 
 def pair_pulls(values, errs) -> np.ndarray:
     """(x_i - x_j) / sqrt(s_i^2 + s_j^2) for every pair i < j of one group, shape
     (k (k - 1) / 2,); pairs with a non-finite value or error, or zero combined error, are
-    left out."""
+    left out, as are pairs where either error is no estimate (:func:`valid_errors`)."""
     x = np.asarray(values, float).ravel()
     s = np.asarray(errs, float).ravel()
+    good = np.isfinite(x) & valid_errors(x, s)
     out = []
     for i in range(len(x)):
         for j in range(i + 1, len(x)):
             den = math.hypot(s[i], s[j])
-            if np.isfinite(x[i]) and np.isfinite(x[j]) and np.isfinite(den) and den > 0:
+            if good[i] and good[j] and den > 0:
                 out.append((x[i] - x[j]) / den)
     return np.asarray(out, float)
 
@@ -267,13 +304,15 @@ def birge(groups) -> tuple[float, int]:
     """Pooled chi^2 / dof of the groups' scatter about their weighted means, and the dof.
 
     ``groups``: iterable of (values, errs), each of shape (k,); groups with fewer than two
-    usable points (finite value, finite error > 0) add nothing. Returns (NaN, 0) without
-    any usable group. Expectation 1 when the errors are the true standard deviations."""
+    usable points (finite value, an error that is an estimate: :func:`valid_errors`) add
+    nothing (one round-off error, 1e-10, would otherwise set the ratio to 1e8). Returns
+    (NaN, 0) without any usable group. Expectation 1 when the errors are the true standard
+    deviations."""
     chi2, dof = 0.0, 0
     for values, errs in groups:
         x = np.asarray(values, float).ravel()
         s = np.asarray(errs, float).ravel()
-        ok = np.isfinite(x) & np.isfinite(s) & (s > 0)
+        ok = np.isfinite(x) & valid_errors(x, s)
         x, s = x[ok], s[ok]
         if len(x) < 2:
             continue
@@ -313,8 +352,13 @@ def z_fixed_time(contacts: dict, n_grains: int, dt: float, tau: float = TAU_LONG
 
     ``contacts``: columns ``step, i, j, nx, ny, age`` (arrays of one length, rows grouped by
     step, as contacts.parquet holds them); the sampled steps are those with a contact.
-    Returns ``(z, z_err)``; NaN when no step has such a contact."""
+    Returns ``(z, z_err)``; z NaN when no step has such a contact. z_err is NaN (no
+    estimate, not 0) where the block error is zero by construction: fewer than
+    :data:`granular.observables.reduce.MIN_CONTRIBUTING_STEPS` steps hold a long-lived
+    contact (the reduction's rule for its network ratios), or every such step has the same
+    z (z = 1: only isolated pairs lasted tau), when the influence series vanishes."""
     from granular.observables import network, stats
+    from granular.observables.reduce import MIN_CONTRIBUTING_STEPS
 
     step = np.asarray(contacts["step"], np.int64)
     if step.size == 0:
@@ -324,7 +368,14 @@ def z_fixed_time(contacts: dict, n_grains: int, dt: float, tau: float = TAU_LONG
     use = np.asarray(contacts["age"]) >= min_age(tau, dt)
     X = network.network_step_stats(ptr, contacts["i"], contacts["j"], contacts["nx"],
                                    contacts["ny"], use, int(n_grains))  # fmt: skip
-    return stats.delta_method(lambda m: network.network_observables(m)["z"], X)
+    z, err = stats.delta_method(lambda m: network.network_observables(m)["z"], X)
+    names = network.NETWORK_STAT_NAMES
+    deg, n1 = X[:, names.index("deg_sum")], X[:, names.index("n_deg1")]
+    has = n1 > 0
+    per_step = deg[has] / n1[has]
+    if has.sum() < MIN_CONTRIBUTING_STEPS or np.ptp(per_step) <= ERR_ROUNDOFF * abs(z):
+        err = math.nan
+    return z, err
 
 
 # ---------------------------------------------------------------- reading runs -------------
@@ -451,14 +502,16 @@ def convergence_tables(runs: pd.DataFrame, observables=FIT_OBSERVABLES):
             pts = []
             for dt, sub in cell.groupby("dt"):
                 m = combine_seeds(_num(sub, key), _num(sub, f"{key}_err"), scales[key])
-                one = scales[key] * _mean(_num(sub, f"{key}_err"))
+                raw = _num(sub, f"{key}_err").copy()
+                raw[~valid_errors(_num(sub, key), raw)] = math.nan
+                one = scales[key] * _mean(raw)
                 wall = _mean(_num(sub, "wall_per_strain"))
                 pts.append((float(dt), m, float(one), float(wall)))
             dts = np.array([p[0] for p in pts])
             ys = np.array([p[1].value for p in pts])
             es = np.array([p[1].err for p in pts])
             fit = richardson(dts, ys, es)
-            used = np.isfinite(ys)
+            used = fit.used if fit.used is not None else np.isfinite(ys)
             conv.append({
                 "e": e, "nu": nu, "observable": key,
                 "dt_values": _join(dts[used]), "values": _join(ys[used]),
@@ -473,6 +526,7 @@ def convergence_tables(runs: pd.DataFrame, observables=FIT_OBSERVABLES):
                 var_b = m.err**2 + fit.err**2 - 2 * coef[i] * m.err**2
                 points.append({
                     "e": e, "nu": nu, "observable": key, "dt": dt, "n_seeds": m.n,
+                    "in_fit": bool(used[i]) and math.isfinite(fit.extrapolated),
                     "value": m.value, "err": m.err, "err_seeds": m.err_seeds,
                     "err_blocks": m.err_blocks, "error_scale": scales[key],
                     "err_one_run": one, "wall_per_strain": wall, "fit": fv,

@@ -8,8 +8,12 @@ Drawn from the tables of :mod:`granular.study.convergence` (``convergence.csv``,
     estimator, log-log, every cell) at dt -> 0 (top row, the headline) and at each cell's
     finest dt, seeds combined (bottom row), each panel titled with its statistics.
 ``network_limit``
-    z(dt -> 0) against nu, one line per e, the finest-dt z beside it (open); and z against
-    dt at three packing fractions, one line per e, with the first-order fit and its limit.
+    z(dt -> 0) against nu, one line per e, the finest-dt z beside it (open), and z_tau
+    (contacts that lasted a fixed time) at dt -> 0; every limit is drawn, a cross marking
+    one without an error (its fit had fewer than two dt with a valid error), and the title
+    counts those and the cells with a value at fewer than two dt (no limit). Right: z
+    against dt at three packing fractions, one line per e, with the first-order fit and its
+    limit; a point left out of the fit (no valid error) is open.
 ``dt_bias``
     issue 16 item 2: the relative bias of p^s, s^s, z and lhs_p at each dt against the
     dt -> 0 limit, with its error, against wall time per unit strain, for the chosen cells;
@@ -140,7 +144,9 @@ def fig_network_limit(conv, points, nu_values=None):
     es = sorted({e for e in col(lim, "e") if np.isfinite(e)}, reverse=True)
     colours = e_colours(es)
     drew = have_tau = False
-    n_wild = 0
+    n_open = {"z": 0, "z_tau": 0}  # limits without an error, drawn as crosses
+    n_none = {"z": 0, "z_tau": 0}  # cells with a value at some dt but no limit (< 2 dt)
+    shown = []  # every drawn value, for the axis range
     for e in es:
         for df, filled, ls, key, marker in (
             (lim, True, "-", "z", "o"), (fine, False, "--", "z", "o"),
@@ -149,14 +155,22 @@ def fig_network_limit(conv, points, nu_values=None):
             sub = df[np.isclose(col(df, "e"), e)].sort_values("nu")
             nu, z, ze = col(sub, "nu"), col(sub, key), col(sub, f"{key}_err")
             ok = np.isfinite(nu) & np.isfinite(z)
-            # a limit whose error exceeds the whole range of z (1 .. ~2.3) is no estimate: a
-            # fit through points of zero block error (z_tau = 1 exactly in dilute cells)
-            wild = ok & np.isfinite(ze) & (ze > 1.0)
-            n_wild += int(wild.sum())
-            ok &= ~wild
+            if df is lim:
+                # every limit is drawn: with its error bar where it has one (however large:
+                # the axis follows the values, so a wide bar runs off it), as a cross where
+                # the fit had fewer than two dt with a valid error (richardson: no error)
+                kp = points[(points["observable"] == key) & np.isclose(col(points, "e"), e)]
+                at = {round(x, 9) for x in col(kp, "nu")[np.isfinite(col(kp, "value"))]}
+                n_none[key] += len(at - {round(x, 9) for x in nu[ok]})
+                bare = ok & ~np.isfinite(ze)
+                n_open[key] += int(bare.sum())
+                if bare.any():
+                    ax.plot(nu[bare], z[bare], ls="none", marker="x", ms=6, mew=1.2,
+                            color=colours[e])  # fmt: skip
             if ok.any():
                 drew = True
                 have_tau |= key == "z_tau"
+                shown.extend(z[ok])
                 ax.errorbar(
                     nu[ok], z[ok], yerr=np.nan_to_num(ze[ok]), color=colours[e], ls=ls, lw=0.9,
                     marker=marker, ms=4, mfc=colours[e] if filled else "white",
@@ -166,13 +180,22 @@ def fig_network_limit(conv, points, nu_values=None):
     ax.plot([], [], "k--o", ms=4, mfc="white", label="finest dt")
     if have_tau:
         ax.plot([], [], "k:^", ms=4, label="dt -> 0, lasted 0.01/gamma_dot (z_tau)")
+    if sum(n_open.values()):
+        ax.plot([], [], "kx", ms=6, label="limit without an error (< 2 dt with a valid error)")
+    if shown:
+        lo, hi = float(np.min(shown)), float(np.max(shown))
+        pad = 0.08 * max(hi - lo, 0.1)
+        ax.set_ylim(lo - pad, hi + pad)
     ax.set_xlabel(r"packing fraction $\nu$")
     ax.set_ylabel(r"coordination $z$ of long-lived contacts  [-]")
-    ax.set_title(
-        "(a) z at the time-step limit"
-        + (f" ({n_wild} limits with an error > 1 not drawn)" if n_wild else ""),
-        fontsize=9,
-    )
+    notes = [
+        f"{key}: {n_open[key]} limits without an error (x), {n_none[key]} cells with < 2 dt "
+        "(no limit)"
+        for key in ("z", "z_tau")
+        if n_open[key] or n_none[key]
+    ]
+    ax.set_title("(a) z at the time-step limit" + ("\n" + "; ".join(notes) if notes else ""),
+                 fontsize=8)  # fmt: skip
     if drew:
         ax.legend(fontsize=7, loc="upper left")
     else:
@@ -196,8 +219,13 @@ def fig_network_limit(conv, points, nu_values=None):
                 continue
             any_line = True
             c = colours[e]
-            a.errorbar(dt[ok] * 1e3, z[ok], yerr=np.nan_to_num(ze[ok]), color=c, ls="none",
-                       marker="o", ms=3.5, label=f"e = {e:g}")  # fmt: skip
+            # a point left out of the fit (its error is no estimate) is drawn open
+            out = ok & (col(sub, "in_fit") == 0)
+            a.errorbar(dt[ok & ~out] * 1e3, z[ok & ~out], yerr=np.nan_to_num(ze[ok & ~out]),
+                       color=c, ls="none", marker="o", ms=3.5, label=f"e = {e:g}")  # fmt: skip
+            if out.any():
+                a.plot(dt[out] * 1e3, z[out], ls="none", marker="o", ms=3.5, mfc="white",
+                       color=c)  # fmt: skip
             if len(row) and np.isfinite(row["extrapolated"].iloc[0]):
                 z0, z0e = float(row["extrapolated"].iloc[0]), row["extrapolated_err"].iloc[0]
                 # the fit line through the limit and the fitted values at the dt

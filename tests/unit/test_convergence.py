@@ -63,6 +63,59 @@ def test_identical_values_without_errors_are_exact():
     assert math.isfinite(fit.extrapolated) and math.isnan(fit.err)
 
 
+@pytest.mark.parametrize("bad", [0.0, math.nan, 1e-10])
+def test_a_point_without_a_valid_error_is_left_out_of_the_fit(bad):
+    """z_tau of issue 12: a point whose error is 0, NaN or round-off (an influence series
+    that vanishes identically) has weight 0, not infinite. The other two, dt1 and
+    dt2 = 2 dt1 with equal errors s, give the line through them: y0 = 2 y1 - y2 = 1.0,
+    err = s sqrt(2^2 + 1^2) = 0.1 sqrt(5), dof 0."""
+    fit = cv.richardson(DT, [1.0, 1.2, 1.4], [bad, 0.1, 0.1])
+    assert list(fit.used) == [False, True, True]
+    assert fit.extrapolated == pytest.approx(1.0)
+    assert fit.err == pytest.approx(0.1 * math.sqrt(5))
+    assert fit.dof == 0 and math.isnan(fit.chi2_dof)
+    # the limit's coefficients act on the points that entered: 2 y1 - y2
+    assert fit.coef == pytest.approx([2.0, -1.0])
+
+
+def test_fewer_than_two_valid_errors_give_a_limit_without_an_error():
+    """One valid error of three: the unweighted least-squares line through all three,
+    by hand with x = dt / 1e-3 = (0.5, 1, 2), y = (1.0, 1.2, 1.4): xbar = 7/6, ybar = 1.2,
+    Sxx = 7/6, Sxy = 0.3, slope = 9/35, y0 = ybar - slope xbar = 0.9; error NaN."""
+    fit = cv.richardson(DT, [1.0, 1.2, 1.4], [0.0, math.nan, 0.1])
+    assert fit.extrapolated == pytest.approx(0.9)
+    assert fit.slope == pytest.approx(9 / 35 * 1e3)
+    assert math.isnan(fit.err) and list(fit.used) == [True, True, True]
+    # identical values: exact (error 0) only where every error is exactly 0 (a clipped
+    # quantity); unknown errors leave the error unknown
+    assert cv.richardson(DT, [1.0] * 3, [0.0] * 3).err == 0.0
+    fit = cv.richardson(DT, [1.0] * 3, [math.nan] * 3)
+    assert fit.extrapolated == pytest.approx(1.0) and math.isnan(fit.err)
+
+
+def test_valid_errors_and_seeds_without_block_errors():
+    assert list(cv.valid_errors([1.0, 1.0, 0.0, 2.0], [0.1, 1e-10, 0.0, math.nan])) == [
+        True, False, False, False,
+    ]  # fmt: skip
+    # a seed whose block error is no estimate: the seed scatter alone, sd / sqrt(k)
+    m = cv.combine_seeds([1.0, 1.1, 1.2], [0.0, 0.05, 0.05])
+    assert math.isnan(m.err_blocks) and m.err == pytest.approx(0.1 / math.sqrt(3))
+    # seeds that agree exactly with unknown block errors: unknown, not 0
+    assert math.isnan(cv.combine_seeds([1.0, 1.0, 1.0], [math.nan] * 3).err)
+    assert math.isnan(cv.combine_seeds([1.0, 1.0], [1e-11, 2e-11]).err)
+    # ... with block errors exactly 0 (clipped at a bound): exact
+    assert cv.combine_seeds([0.0, 0.0, 0.0], [0.0, 0.0, 0.0]).err == 0.0
+
+
+def test_birge_ignores_round_off_errors():
+    """A group holding a round-off error (z = 1 +- 1e-10 beside 1.1 +- 0.05) adds nothing;
+    the other, (1.0, 1.2) +- 0.1: weighted mean 1.1, chi^2 = 2 (0.1 / 0.1)^2 = 2, dof 1."""
+    groups = [([1.0, 1.1], [1e-10, 0.05]), ([1.0, 1.2], [0.1, 0.1])]
+    assert cv.birge(groups) == (pytest.approx(2.0), 1)
+    assert cv.error_scale(groups) == pytest.approx(math.sqrt(2.0))
+    assert cv.pair_pulls([1.0, 1.1], [1e-10, 0.05]).size == 0
+
+
 def test_gaussian_noise_chi2_and_error_are_calibrated():
     """Noise of known sigma: over many draws chi^2/dof averages 1 (chi^2_1 has mean 1),
     the reported error equals the spread of the extrapolated values, pulls are N(0, 1)."""
@@ -460,3 +513,24 @@ def test_z_fixed_time_counts_only_contacts_that_lasted():
     assert z == pytest.approx(6 / 5)
     empty = {k: np.zeros(0) for k in ("step", "i", "j", "nx", "ny", "age")}
     assert math.isnan(cv.z_fixed_time(empty, 8, 0.001)[0])
+    # two sampled steps are fewer than the reduction's 20: no error estimate (NaN, not 0)
+    assert math.isnan(cv.z_fixed_time(c, n_grains=8, dt=0.001, tau=0.01)[1])
+
+
+def test_z_fixed_time_of_isolated_pairs_has_no_error_estimate():
+    """30 sampled steps, each with two old isolated pairs (0-1, 2-3): z = 4/4 = 1 at every
+    step, so the influence series vanishes and the block error would be 0; it is NaN.
+    Alternating a chain 0-1-2 (z = 4/3) with one pair (z = 1) gives a real error > 0."""
+    n = 30
+    pairs = {"i": [0, 2], "j": [1, 3], "nx": [1.0, 1.0], "ny": [0.0, 0.0], "age": [50, 50]}
+    c = {k: np.array(v * n) for k, v in pairs.items()}
+    c["step"] = np.repeat(np.arange(n) * 10, 2)
+    z, err = cv.z_fixed_time(c, n_grains=8, dt=0.001, tau=0.01)
+    assert z == 1.0 and math.isnan(err)
+    chain = {"i": [0, 1], "j": [1, 2], "nx": [1.0, 1.0], "ny": [0.0, 0.0], "age": [50, 50]}
+    one = {"i": [0, 4], "j": [1, 5], "nx": [1.0, 1.0], "ny": [0.0, 0.0], "age": [50, 1]}
+    mixed = {k: np.array((chain[k] + one[k]) * (n // 2)) for k in chain}
+    mixed["step"] = np.repeat(np.arange(n) * 10, 2)
+    z, err = cv.z_fixed_time(mixed, n_grains=8, dt=0.001, tau=0.01)
+    # mean degree sum (4 + 2) / 2 = 3 over mean grains (3 + 2) / 2 = 2.5: z = 6/5
+    assert z == pytest.approx(6 / 5) and err > 0
