@@ -17,9 +17,11 @@ xi (c); definitions fixed in advance in docs/xi.md, issue 11).
   in shell k of df_i df_j``, ``n_k`` their number, ``V = sum_i df_i^2``: the last term is the
   finite-N sum rule (``sum_i df_i = 0`` makes the all-pairs mean of ``df_i df_j`` exactly
   ``-<df^2>/(N-1)``), so an uncorrelated field gives ``C_k = 0``.
-* Errors: delta method on :data:`N_BLOCKS` contiguous time blocks (:func:`block_delta`).
-* The length ``ell`` (:func:`ell_estimate`): weighted fit of ``ln C_k = a - rho_k / ell`` over
-  the shells beyond the contact shell (lower edge >= 1.5) up to ``k*``, the last of the
+* Errors: delta method, each influence series in contiguous time blocks of the project's one
+  blocking rule (granular.observables.stats), at least :data:`N_BLOCKS` of them
+  (:func:`corr_errors`).
+* The length ``ell`` (:class:`EllResult`): unweighted fit of ``ln C_k = a - rho_k / ell``
+  over the shells of the fixed window ``1.5 <= rho < 5.5`` up to ``k*``, the last of the
   contiguous run with ``C_k > 3 sigma_k``; an upper bound when fewer than 3 shells qualify.
   ``xi/xi_el = 1 + ell`` (ell in units of sigma_ij).
 
@@ -33,9 +35,12 @@ import math
 import numba as nb
 import numpy as np
 
+from granular.observables import stats
+
 K_MAX_RHO = 10.5  # largest reduced distance of any shell (shells 1..10; docs/xi.md)
-N_BLOCKS = 20  # contiguous time blocks of every corr error
+N_BLOCKS = stats.MIN_BLOCKS  # fewest contiguous time blocks of every corr error
 FIT_LOWER_EDGE = 1.5  # fitted shells lie entirely beyond the contact shell [0.5, 1.5)
+FIT_UPPER_EDGE = 5.5  # ... and entirely below rho = 5.5: a window fixed in rho (docs/xi.md)
 SIGNIFICANCE = 3.0  # a shell qualifies while C_k > 3 sigma_k
 MIN_FIT_SHELLS = 3  # fewer qualifying shells: an upper bound
 
@@ -245,51 +250,28 @@ def correlation_from_sums(m, n_shells: int) -> np.ndarray:
 # ----------------------------------------------------------------------------- errors, ell
 
 
-def block_delta(func, X, n_blocks: int = N_BLOCKS) -> tuple[np.ndarray, np.ndarray, int]:
-    """Value of ``func`` (maps the column means of ``X`` to a 1-D array) and its standard
-    errors from ``n_blocks`` contiguous time blocks.
-
-    ``X``: per-step sums ``(n, k)``. Influence series ``y_t = J (X_t - m)`` with ``J`` the
-    Jacobian at the means (central differences); its block means over ``n_blocks`` equal
-    blocks (the last ``n mod n_blocks`` steps left out of the error only) give
-    ``err = std(block means, ddof=1) / sqrt(n_blocks)``. Fewer steps than blocks: one step
-    per block. Returns ``(value, err, blocks_used)``.
-    """
-    X = np.asarray(X, dtype=float)
-    n = X.shape[0]
-    m = X.mean(axis=0) if n else np.full(X.shape[1], math.nan)
-    value = np.atleast_1d(np.asarray(func(m), dtype=float))
-    nb_ = min(n_blocks, n)
-    if nb_ < 2 or not np.any(np.isfinite(value)):
-        return value, np.full(value.shape, math.nan), nb_
-    scale = X.std(axis=0)
-    J = np.zeros((value.size, m.size))
-    for c in range(m.size):
-        h = 1e-6 * (abs(m[c]) + scale[c])
-        if h == 0.0 or not np.isfinite(h):
-            continue  # a constant column contributes nothing
-        mp, mm = m.copy(), m.copy()
-        mp[c] += h
-        mm[c] -= h
-        J[:, c] = (np.asarray(func(mp), float) - np.asarray(func(mm), float)) / (2.0 * h)
-    b = n // nb_
-    y = (X[: nb_ * b] - m) @ J.T
-    bm = y.reshape(nb_, b, value.size).mean(axis=1)
-    err = bm.std(axis=0, ddof=1) / math.sqrt(nb_)
-    return value, np.where(np.isfinite(value), err, math.nan), nb_
+def corr_errors(func, X) -> tuple[np.ndarray, list]:
+    """Value of ``func`` (column means of the per-step sums ``X`` ``(n, k)`` -> 1-D array)
+    and one :class:`~granular.observables.stats.BlockResult` per output: the delta method of
+    :func:`granular.observables.stats.delta_method_many`, each influence series in contiguous
+    time blocks of the automatic length (long compared with its autocorrelation time),
+    capped so that at least :data:`N_BLOCKS` blocks remain (``limited`` when the cap binds
+    or the blocking curve has not levelled off)."""
+    return stats.delta_method_many(func, X, min_blocks=N_BLOCKS)
 
 
-def _wls_ell(c, centres, w) -> float:
-    """``ell = -1/b`` of the weighted fit ``ln c = a + b rho``; NaN unless it decays."""
-    if np.any(c <= 0):
+def _ls_ell(c, centres) -> float:
+    """``ell = -1/b`` of the unweighted least-squares fit ``ln c = a + b rho`` (docs/xi.md:
+    every fitted shell, i.e. every stretch of reduced distance, counts the same); NaN unless
+    it decays."""
+    if np.any(~(c > 0)):
         return math.nan
     yv = np.log(c)
-    S, Sx, Sy = w.sum(), (w * centres).sum(), (w * yv).sum()
-    Sxx, Sxy = (w * centres * centres).sum(), (w * centres * yv).sum()
-    det = S * Sxx - Sx * Sx
-    if det <= 0:
+    x = centres - centres.mean()
+    sxx = float(np.dot(x, x))
+    if sxx <= 0:
         return math.nan
-    slope = (S * Sxy - Sx * Sy) / det
+    slope = float(np.dot(x, yv - yv.mean())) / sxx
     return -1.0 / slope if slope < 0 else math.nan
 
 
@@ -310,20 +292,24 @@ class EllResult:
     Attributes: ``C, C_err`` per shell, ``centres``, ``ell, ell_err`` (units of sigma_ij),
     ``upper`` (True: ell is an upper bound), ``n_fit`` (qualifying shells), ``kstar`` (centre
     of the last qualifying shell, NaN if none), ``at_last_shell`` (True: k* is the last
-    shell, so ell is limited by the shell range), ``blocks`` (time blocks of the errors),
-    ``func`` (mean sums -> ell with k*, weights and noise level held fixed; for the delta
-    method of quantities built on it, e.g. the model's rhs).
+    shell, so ell is limited by the shell range), ``blocks``, ``block`` (number and length,
+    in sampled steps, of the time blocks of ell's error), ``limited`` (True: those blocks
+    are not long compared with the correlation time, the error is likely an underestimate),
+    ``func`` (mean sums -> ell with the fitted shells and the noise level held fixed; for the
+    delta method of quantities built on it, e.g. the model's rhs).
     """
 
     def __init__(self, X, edges, n_blocks: int = N_BLOCKS):
+        # n_blocks: kept for the old call signature; the blocks are stats' (>= N_BLOCKS)
         edges = np.asarray(edges, dtype=float)
         nsh = edges.size - 1
         self.centres = shell_centres(edges)
         X = np.asarray(X, dtype=float)
-        self.C, self.C_err, self.blocks = block_delta(
-            lambda m: correlation_from_sums(m, nsh), X, n_blocks
-        )
-        fit = np.nonzero(edges[:-1] >= FIT_LOWER_EDGE - 1e-9)[0]
+        self.C, cres = corr_errors(lambda m: correlation_from_sums(m, nsh), X)
+        self.C_err = np.array([r.err for r in cres], dtype=float)
+        fit = np.nonzero(
+            (edges[:-1] >= FIT_LOWER_EDGE - 1e-9) & (edges[1:] <= FIT_UPPER_EDGE + 1e-9)
+        )[0]
         run = []
         for k in fit:
             if np.isfinite(self.C[k]) and self.C[k] > SIGNIFICANCE * self.C_err[k]:
@@ -335,13 +321,12 @@ class EllResult:
         self.at_last_shell = bool(run) and run[-1] == nsh - 1
         self.upper = self.n_fit < MIN_FIT_SHELLS
         centres = self.centres
+        noise_term = 0.0  # d ell_ub / d ln(sigma_k') * sd(ln sigma_k'), upper bounds only
         if not self.upper:
             sel = np.asarray(run)
-            w = (self.C[sel] / self.C_err[sel]) ** 2
 
-            def func(m, sel=sel, w=w):
-                c = correlation_from_sums(m, nsh)[sel]
-                return _wls_ell(c, centres[sel], w)
+            def func(m, sel=sel):
+                return _ls_ell(correlation_from_sums(m, nsh)[sel], centres[sel])
 
         else:
             nxt = fit[self.n_fit] if self.n_fit < fit.size else None
@@ -362,6 +347,17 @@ class EllResult:
                     c = correlation_from_sums(m, nsh)
                     return _ell_bound(float(c[a]), centres[a], centres[k], noise)
 
+                # the bound uses the measured sigma_k', itself a noisy estimate from the
+                # blocks: d ell_ub / d ln sigma = ell_ub^2 / (rho_k' - rho_a)
+                ub = func(X.mean(axis=0)) if X.shape[0] else math.nan
+                r = cres[nxt]
+                if math.isfinite(ub) and ub > 0 and r.block > 0:
+                    _, y = stats.influence(lambda m: correlation_from_sums(m, nsh)[[nxt]], X)
+                    sd = stats.error_log_sd(stats.block_means(y[:, 0], r.block))
+                    noise_term = ub * ub / (centres[nxt] - centres[anchor]) * sd
+
         self.func = func
-        v, e, _ = block_delta(lambda m: [func(m)], X, n_blocks)
-        self.ell, self.ell_err = float(v[0]), float(e[0])
+        v, (res,) = corr_errors(lambda m: [func(m)], X)
+        self.ell = float(v[0])
+        self.ell_err = float(math.hypot(res.err, noise_term)) if math.isfinite(res.err) else res.err
+        self.blocks, self.block, self.limited = res.n_blocks, res.block, res.limited

@@ -134,12 +134,16 @@ def block_means(x, b: int) -> np.ndarray:
     return x[: nb * b].reshape((nb, b) + x.shape[1:]).mean(axis=1)
 
 
-def block_average(x, block: int | None = None) -> BlockResult:
+def block_average(x, block: int | None = None, min_blocks: int | None = None) -> BlockResult:
     """Mean of the 1-D series ``x`` and its standard error by block averaging.
 
     The mean is over all samples; the error is ``std(block means, ddof=1) / sqrt(n_blocks)``
-    with the block length of :func:`block_length` (or ``block`` if given). NaN error for
-    fewer than 2 blocks.
+    with the block length of :func:`block_length` (or ``block`` if given). With
+    ``min_blocks`` the automatic length is capped at ``n // min_blocks`` so that at least
+    ``min_blocks`` contiguous blocks enter the error; ``limited`` is then also True when
+    ``BLOCK_TAU_FACTOR tau_int`` exceeds the cap (blocks that short are not long compared
+    with the correlation time: the error is likely an underestimate). NaN error for fewer
+    than 2 blocks.
     """
     x = np.asarray(x, dtype=float)
     n = x.size
@@ -148,6 +152,12 @@ def block_average(x, block: int | None = None) -> BlockResult:
     mean = float(x.mean())
     if block is None:
         b, limited, tau = block_length(x)
+        if min_blocks is not None:
+            # the tau-based length must fit min_blocks times; the curve's maximum may sit one
+            # power of 2 beyond the cap by noise alone (a rising curve is already flagged)
+            cap = max(1, n // int(min_blocks))
+            limited = limited or math.ceil(BLOCK_TAU_FACTOR * tau) > cap
+            b = min(b, cap)
     else:
         b, limited, tau = int(block), False, integrated_autocorr_time(x)
     bm = block_means(x, b)
@@ -155,7 +165,28 @@ def block_average(x, block: int | None = None) -> BlockResult:
     if nb < 2:
         return BlockResult(mean, math.nan, b, nb, tau, True)
     err = float(bm.std(ddof=1) / math.sqrt(nb))
-    return BlockResult(mean, err, b, nb, tau, limited or nb < CURVE_MIN_BLOCKS)
+    floor = CURVE_MIN_BLOCKS if min_blocks is None else int(min_blocks)
+    return BlockResult(mean, err, b, nb, tau, limited or nb < floor)
+
+
+def error_log_sd(block_means_) -> float:
+    """Standard deviation of ``ln(err)`` for the block error ``err = std(bm)/sqrt(nb)`` of
+    ``nb`` block means ``bm``: ``var(s^2)/s^4 = (kappa - (nb - 3)/(nb - 1))/nb`` (the sampling
+    variance of a sample variance, ``kappa`` the kurtosis of the block means, estimated from
+    them), and ``var(ln s) = var(s^2)/(4 s^4)``; ``1/sqrt(2 (nb - 1))`` for Gaussian block
+    means. NaN for fewer than 4 blocks. Used where an error itself enters a result (the upper
+    bound of the force correlation length, docs/xi.md)."""
+    bm = np.asarray(block_means_, dtype=float)
+    nb = bm.size
+    if nb < 4:
+        return math.nan
+    d = bm - bm.mean()
+    m2 = float(np.mean(d * d))
+    if m2 <= 0.0:
+        return math.nan
+    kappa = float(np.mean(d**4)) / (m2 * m2)
+    var_rel = max(kappa - (nb - 3.0) / (nb - 1.0), 0.0) / nb
+    return math.sqrt(var_rel / 4.0)
 
 
 def mean_err(x) -> tuple[float, float]:
@@ -181,19 +212,62 @@ def blocking_curve(x) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(sizes), np.asarray(errs)
 
 
-def _gradient(func, m: np.ndarray, scale: np.ndarray) -> np.ndarray:
-    """Central-difference gradient of ``func`` at ``m``; steps relative to ``|m| + scale``."""
-    g = np.zeros(m.size)
+def jacobian(func, m: np.ndarray, scale: np.ndarray) -> np.ndarray:
+    """Central-difference Jacobian ``(n_out, k)`` of ``func`` (length-k means -> 1-D array of
+    n_out values) at ``m``; steps ``1e-6 (|m_k| + scale_k)``. A column with a zero step (a
+    constant series) stays 0: it contributes nothing to the influence series."""
+    f0 = np.atleast_1d(np.asarray(func(m), dtype=float))
+    J = np.zeros((f0.size, m.size))
     for k in range(m.size):
         h = 1e-6 * (abs(m[k]) + scale[k])
         if h == 0.0 or not np.isfinite(h):
-            continue  # a constant column contributes nothing to the influence series
+            continue
         mp = m.copy()
         mm = m.copy()
         mp[k] += h
         mm[k] -= h
-        g[k] = (float(func(mp)) - float(func(mm))) / (2.0 * h)
-    return g
+        fp = np.atleast_1d(np.asarray(func(mp), dtype=float))
+        fm = np.atleast_1d(np.asarray(func(mm), dtype=float))
+        J[:, k] = (fp - fm) / (2.0 * h)
+    return J
+
+
+def _gradient(func, m: np.ndarray, scale: np.ndarray) -> np.ndarray:
+    """Central-difference gradient of the scalar ``func`` at ``m`` (:func:`jacobian`)."""
+    return jacobian(lambda v: [float(func(v))], m, scale)[0]
+
+
+def influence(func, X) -> tuple[np.ndarray, np.ndarray]:
+    """Values ``func(m)`` at the column means ``m`` of ``X`` ``(n, k)`` and the influence
+    series ``Y = (X - m) J^T`` ``(n, n_out)`` of the linearised estimator (:func:`jacobian`):
+    the variance of the mean of ``Y[:, o]`` is the delta-method variance of output o."""
+    X = np.asarray(X, dtype=float)
+    if X.ndim == 1:
+        X = X[:, None]
+    m = X.mean(axis=0) if X.shape[0] else np.full(X.shape[1], math.nan)
+    value = np.atleast_1d(np.asarray(func(m), dtype=float))
+    if X.shape[0] < 2 or not np.any(np.isfinite(value)):
+        return value, np.full((X.shape[0], value.size), math.nan)
+    J = jacobian(func, m, X.std(axis=0))
+    return value, (X - m) @ J.T
+
+
+def delta_method_many(func, X, min_blocks: int | None = MIN_BLOCKS):
+    """Delta method for a vector-valued ``func`` of the column means of ``X`` ``(n, k)``.
+
+    Each output's influence series (:func:`influence`) is block-averaged on its own with the
+    automatic block length (:func:`block_average`), capped so that at least ``min_blocks``
+    contiguous blocks remain. Returns ``(value (n_out,), [BlockResult per output])``; an
+    output whose value is not finite gets a NaN error.
+    """
+    value, Y = influence(func, X)
+    res = []
+    for o in range(value.size):
+        if not np.isfinite(value[o]) or not np.all(np.isfinite(Y[:, o])) or Y.shape[0] < 2:
+            res.append(BlockResult(0.0, math.nan, 0, 0, math.nan, True))
+        else:
+            res.append(block_average(Y[:, o], min_blocks=min_blocks))
+    return value, res
 
 
 def delta_method(func, X, grad=None) -> tuple[float, float]:

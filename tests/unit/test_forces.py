@@ -110,13 +110,74 @@ def test_cell_list_equals_all_pairs():
     assert a == pytest.approx(b, rel=1e-10, abs=1e-9)
 
 
-def test_block_delta_of_a_mean_is_the_block_error():
-    rng = np.random.default_rng(2)
-    x = rng.standard_normal(400)
-    v, e, nb = forces.block_delta(lambda m: [m[0]], x[:, None])
-    bm = x.reshape(20, 20).mean(axis=1)
-    assert nb == 20 and v[0] == pytest.approx(x.mean())
-    assert e[0] == pytest.approx(bm.std(ddof=1) / np.sqrt(20))
+def ar1(rng, n, phi, n_series=1):
+    """AR(1) series x_t = phi x_{t-1} + sqrt(1 - phi^2) eps_t (unit variance, started in the
+    stationary state), shape (n_series, n)."""
+    eps = rng.standard_normal((n_series, n)) * np.sqrt(1.0 - phi * phi)
+    x = np.empty((n_series, n))
+    x[:, 0] = rng.standard_normal(n_series)
+    for t in range(1, n):
+        x[:, t] = phi * x[:, t - 1] + eps[:, t]
+    return x
+
+
+def test_corr_error_of_an_ar1_mean_is_the_exact_one_and_20_blocks_are_too_small():
+    """The corr errors against an independent fact: for AR(1) with coefficient phi the
+    variance of the mean of n samples is (1/n) (1 + phi)/(1 - phi) (large n; exact sum
+    below). Per-step sums (A, n_pairs) with A an AR(1) series of tau_int = 19.5 samples and
+    n = 8000: blocks of n/20 = 400 samples are long enough, n = 400 (blocks of 20 ~ tau) are
+    not. The automatic blocks give the right error at n = 8000; with n = 400 they can only
+    be flagged limited, while fixed 20 blocks silently give an error ~25 % low."""
+    rng = np.random.default_rng(3)
+    phi = 0.95
+    for n, ok in ((8000, True), (400, False)):
+        x = ar1(rng, n, phi, 200)
+        k = np.arange(1, n)
+        var_mean = (1.0 + 2.0 * np.sum((1.0 - k / n) * phi**k)) / n  # exact, finite n
+        errs, fixed, limited = [], [], []
+        for s in x:
+            X = np.column_stack([s + 5.0, np.full(n, 2.0)])  # f = <A> / <n>
+            v, (r,) = forces.corr_errors(lambda m: [m[0] / m[1]], X)
+            assert v[0] == pytest.approx(np.mean(s + 5.0) / 2.0)
+            errs.append(r.err)
+            limited.append(r.limited)
+            bm = (s[: n // 20 * 20] / 2.0).reshape(20, -1).mean(axis=1)
+            fixed.append(bm.std(ddof=1) / np.sqrt(20))
+            assert r.n_blocks >= forces.N_BLOCKS
+        true = np.sqrt(var_mean) / 2.0
+        rms = np.sqrt(np.mean(np.square(errs)))
+        rms_fixed = np.sqrt(np.mean(np.square(fixed)))
+        if ok:
+            assert rms == pytest.approx(true, rel=0.08)
+            assert np.mean(limited) < 0.05  # the rising-curve flag's false alarms only
+        else:
+            assert rms_fixed < 0.85 * true  # 20 blocks of ~tau: too small ...
+            assert all(limited)  # ... and the automatic rule says so
+
+
+def test_upper_bound_error_includes_the_noise_of_its_sigma():
+    """ell_ub = drho / ln(C_a / (3 sigma_k')) uses the measured sigma_k': its spread over
+    independent runs of a null field is what ell_err says (the noise level held fixed, as
+    before, gave errors many times too small). Synthetic per-step sums: contact shell
+    correlated, the other shells pure noise."""
+    rng = np.random.default_rng(5)
+    nsh, n = 4, 400
+    edges = 0.5 + np.arange(nsh + 1.0)
+    ells, errs = [], []
+    for _ in range(60):
+        A = rng.standard_normal((n, nsh)) * 2.0
+        # C_k = A_k / n_k + 1/(N - 1) (V = N): shells 2.. at C = 0, the contact one at 0.06
+        A -= 1000.0 / 199.0
+        A[:, 0] += 60.0
+        X = np.hstack(
+            [A, np.full((n, nsh), 1000.0), np.full((n, 1), 200.0), np.full((n, 1), 200.0)]
+        )
+        r = forces.EllResult(X, edges)
+        assert r.upper and r.n_fit == 0
+        ells.append(r.ell)
+        errs.append(r.ell_err)
+    spread = np.std(ells, ddof=1)
+    assert 0.7 < np.sqrt(np.mean(np.square(errs))) / spread < 1.4
 
 
 def test_ell_upper_bound_formula():
@@ -126,9 +187,10 @@ def test_ell_upper_bound_formula():
     assert np.isnan(forces._ell_bound(0.001, 1.0, 2.0, 0.002))
 
 
-def test_weighted_fit_of_an_exact_exponential():
-    rho = np.arange(2.0, 7.0)
-    assert forces._wls_ell(0.3 * np.exp(-rho / 1.7), rho, np.ones(5)) == pytest.approx(1.7)
+def test_fit_of_an_exact_exponential():
+    rho = np.arange(2.0, 6.0)
+    assert forces._ls_ell(0.3 * np.exp(-rho / 1.7), rho) == pytest.approx(1.7)
+    assert np.isnan(forces._ls_ell(0.3 * np.exp(rho / 1.7), rho))  # growth: no length
 
 
 def test_force_histogram_density():

@@ -66,7 +66,7 @@ def test_dense_run_has_a_resolved_length(dense_sums):
     r = fc.EllResult(sums, edges)
     assert not r.upper and r.n_fit >= 3
     assert r.ell > 3 * r.ell_err > 0
-    assert r.blocks == fc.N_BLOCKS
+    assert r.blocks >= fc.N_BLOCKS
 
 
 def test_permuted_null_gives_no_correlation(dense):
@@ -91,24 +91,7 @@ def test_split_halves_agree(dense, dense_sums):
     assert abs(a.ell - b.ell) < 2 * np.hypot(a.ell_err, b.ell_err)
 
 
-@pytest.mark.parametrize(
-    "width, offset",
-    [
-        (1.0, 0.25),
-        (1.0, -0.25),
-        pytest.param(
-            0.5,
-            0.0,
-            marks=pytest.mark.xfail(
-                reason="known defect (issue 11, open): with the engine of issue 10 this run's "
-                "ell moves 1.81 -> 2.08 (3 sigma) when the shells are halved: the fit window "
-                "k* changes with the width and C_k is not one exponential, and ell's block "
-                "error is too small (the seeds' Birge ratio for xi_corr is 6.8)",
-                strict=False,
-            ),
-        ),
-    ],
-)
+@pytest.mark.parametrize("width, offset", [(1.0, 0.25), (1.0, -0.25), (0.5, 0.0)])
 def test_shifted_or_narrower_shells_move_ell_within_errors(dense, dense_sums, width, offset):
     X, Y, D, F, deltas, box = dense
     sums, edges = dense_sums
