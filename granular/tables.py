@@ -180,7 +180,7 @@ class TableWriter:
         arrays = []
         for f in self.schema:
             col = np.concatenate([np.asarray(b[f.name]) for b in self._buf])
-            arrays.append(pa.array(col, type=f.type))
+            arrays.append(from_numpy(col, f.type))
         self._writer.write_table(pa.Table.from_arrays(arrays, schema=self.schema))
         self.rows += self._nbuf
         self._buf, self._nbuf = [], 0
@@ -250,13 +250,67 @@ def table_params(pf: pq.ParquetFile) -> dict:
     return json.loads(meta.get(b"granular.sim.params", b"{}"))
 
 
+# numpy dtypes of the primitive Arrow types the tables hold (see :func:`to_numpy`)
+_NUMPY_TYPES = {
+    pa.int8(): np.int8, pa.int16(): np.int16, pa.int32(): np.int32, pa.int64(): np.int64,
+    pa.uint8(): np.uint8, pa.uint16(): np.uint16, pa.uint32(): np.uint32,
+    pa.uint64(): np.uint64, pa.float32(): np.float32, pa.float64(): np.float64,
+}  # fmt: skip
+
+
+def to_numpy(arr) -> np.ndarray:
+    """A numpy array of the values of an Arrow array (or chunked array) of the tables.
+
+    Numbers without nulls come as a read-only view of the Arrow buffer (like
+    ``Array.to_numpy``), booleans unpacked into a new ``bool`` array. Arrow's own
+    ``to_numpy`` is avoided because its conversion imports pandas (0.2-0.4 s of CPU per
+    process); other types, and arrays with nulls, still go through it.
+    """
+    if isinstance(arr, pa.ChunkedArray):
+        parts = [to_numpy(c) for c in arr.chunks]
+        if len(parts) == 1:
+            return parts[0]
+        if parts:
+            return np.concatenate(parts)
+        return arr.to_numpy()
+    n, off = len(arr), arr.offset
+    if arr.null_count == 0:
+        if arr.type == pa.bool_():
+            bits = np.frombuffer(arr.buffers()[1], np.uint8)
+            return np.unpackbits(bits, count=off + n, bitorder="little")[off:].astype(bool)
+        dtype = _NUMPY_TYPES.get(arr.type)
+        if dtype is not None:
+            item = np.dtype(dtype).itemsize
+            return np.frombuffer(arr.buffers()[1], dtype, count=n, offset=off * item)
+    return arr.to_numpy(zero_copy_only=False)
+
+
+def from_numpy(col: np.ndarray, type_: pa.DataType) -> pa.Array:
+    """The Arrow array of ``type_`` holding the values of the 1-D array ``col``.
+
+    Numbers and booleans are wrapped from their buffers (the numbers converted to the
+    column's dtype where that is exact, as ``pyarrow.array`` would); anything else, or a
+    conversion that would change a value, goes through ``pyarrow.array`` (which raises on
+    overflow). ``pyarrow.array`` itself is avoided because it imports pandas (see
+    :func:`to_numpy`).
+    """
+    col = np.asarray(col)
+    if col.ndim == 1:
+        if type_ == pa.bool_() and col.dtype == np.bool_:
+            bits = np.packbits(col, bitorder="little")
+            return pa.Array.from_buffers(type_, col.size, [None, pa.py_buffer(bits)])
+        dtype = _NUMPY_TYPES.get(type_)
+        if dtype is not None and col.dtype.kind in "biuf":
+            out = np.ascontiguousarray(col, dtype=dtype)
+            if out.dtype == col.dtype or np.array_equal(out, col, equal_nan=True):
+                return pa.Array.from_buffers(type_, out.size, [None, pa.py_buffer(out)])
+    return pa.array(col, type=type_)
+
+
 def iter_batches(pf: pq.ParquetFile, columns=None, batch_size=1 << 18):
     """Yield record batches (column subsets) of a table as dicts of numpy arrays."""
     for batch in pf.iter_batches(columns=columns, batch_size=batch_size):
-        yield {
-            name: batch.column(k).to_numpy(zero_copy_only=False)
-            for k, name in enumerate(batch.schema.names)
-        }
+        yield {name: to_numpy(batch.column(k)) for k, name in enumerate(batch.schema.names)}
 
 
 def read_columns(path, table: str, columns=None) -> dict[str, np.ndarray]:
@@ -266,4 +320,4 @@ def read_columns(path, table: str, columns=None) -> dict[str, np.ndarray]:
         t = pf.read(columns=columns)
     except Exception as exc:
         raise UserError(f"{str(path)!r} could not be read ({type(exc).__name__})") from None
-    return {name: t.column(name).to_numpy(zero_copy_only=False) for name in t.column_names}
+    return {name: to_numpy(t.column(name)) for name in t.column_names}

@@ -1,8 +1,9 @@
 """Reduce one cell's exported tables to its observables (SPEC sections 4, 5, 6, 8).
 
 :func:`reduce_cell` reads ``run.json`` and the three tables of a cell directory, streaming
-record batches of the needed columns only (memory bounded by the batch size and the per-step
-sums, not by the table size), and returns ``(observables, distributions)``:
+record batches of the needed columns only, each table once (memory bounded by the batch size,
+the per-step sums and the contact forces kept for P(f), at most :data:`FORCE_KEEP_ROWS`, not
+by the table size), and returns ``(observables, distributions)``:
 
 * ``observables``: every key of SPEC 8 for the run's mode ("shear" or "equilibrium"), each
   averaged quantity with a standard error under ``<key>_err``, plus documented extras;
@@ -47,7 +48,7 @@ from granular.contracts import (
     XI_HEADLINE,
 )
 from granular.errors import UserError
-from granular.lees_edwards import offset_array, streaming_velocity_array
+from granular.lees_edwards import offset_array
 from granular.observables import fabric, kinetic_theory, network, stats, stress
 from granular.observables import force_correlation as forces
 from granular.observables import network_model as force_network
@@ -72,6 +73,9 @@ GRAIN_COLUMNS = ["step", "i", "x", "y", "vx", "vy", "d", "m"]
 N_THETA_BINS = 36
 N_X_BINS = 36  # deflection-angle bins on [0, pi]: 2 pi/3 is an edge
 BATCH_ROWS = 1 << 18  # rows per streamed record batch (bounds memory)
+# contact forces kept in memory for P(f), which needs <F> over the whole run before binning:
+# up to this many (8 bytes each); beyond it the force column is read a second time
+FORCE_KEEP_ROWS = 1 << 23
 NU_MATCH_TOL = 2e-3  # |nu_cell - nu_equilibrium| allowed for --equilibrium
 
 # ----------------------------------------------------------------------------- input
@@ -182,7 +186,12 @@ def read_series(
 
 
 class _StepStream:
-    """Buffered reader of a table that hands out complete steps (rows are in step order)."""
+    """Buffered reader of a table that hands out complete steps (rows are in step order).
+
+    With a ``force`` column it also sums the forces of the rows at or after ``first_step``
+    batch by batch (``force_sum``, ``force_rows``): the mean contact force <F> that
+    normalises P(f), without a second read of the table.
+    """
 
     def __init__(self, pf, columns, path, first_step):
         self.it = _batches(pf, columns, path)
@@ -192,6 +201,7 @@ class _StepStream:
         self.buf: list[dict] = []
         self.done = False
         self.last = -(2**62)
+        self.force_sum, self.force_rows = 0.0, 0
 
     def fill(self):
         try:
@@ -206,6 +216,9 @@ class _StepStream:
             raise UserError(f"{str(self.path)!r} is not in step order")
         self.last = int(s[-1])
         keep = s >= self.first
+        if "force" in b:  # the sum of each batch, in the order mean_contact_force takes it
+            self.force_sum += float(np.sum(b["force"][keep]))
+            self.force_rows += int(np.count_nonzero(keep))
         if np.any(keep):
             self.buf.append({c: np.asarray(b[c])[keep] for c in self.columns})
 
@@ -224,13 +237,17 @@ class _StepStream:
         return {c: v[:k] for c, v in cat.items()}
 
 
-def iter_step_chunks(contacts_pf, grains_pf, paths, first_step):
+def iter_step_chunks(contacts_pf, grains_pf, paths, first_step, streams=None):
     """Yield ``(contacts, grains)`` dicts holding the same complete set of sampled steps.
 
     The set of sampled steps is the grains table's (a step may have no contact with P > 0).
+    ``streams``: a dict that receives the two :class:`_StepStream` (keys ``contacts``,
+    ``grains``), e.g. for the contacts' force sum once the iteration has ended.
     """
     cs = _StepStream(contacts_pf, CONTACT_COLUMNS, paths["contacts"], first_step)
     gs = _StepStream(grains_pf, GRAIN_COLUMNS, paths["grains"], first_step)
+    if streams is not None:
+        streams.update(contacts=cs, grains=gs)
     while True:
         if cs.done and gs.done:
             upto = math.inf
@@ -251,7 +268,11 @@ def iter_step_chunks(contacts_pf, grains_pf, paths, first_step):
 
 
 def mean_contact_force(contacts_pf, path, first_step) -> tuple[float, int]:
-    """Mean F over all contacts of the sampled steps (normalises P(f)); and their number."""
+    """Mean F over all contacts of the sampled steps (normalises P(f)); and their number.
+
+    (:func:`_sampled_sums` takes the same sums while streaming the contacts; this reads the
+    table for them alone.)
+    """
     s, n = 0.0, 0
     for b in _batches(contacts_pf, ["step", "force"], path):
         keep = b["step"] >= first_step
@@ -274,14 +295,14 @@ def _sampled_sums(tables, paths, run, series, warnings):
     d_max = 1.02 * (1.0 + float(run["params"].get("polydispersity", 0.2) or 0.0))
     redges = forces.shell_edges(box, d_max=d_max)
     fedges = forces.force_bins()
-    f_mean, n_contacts_total = mean_contact_force(tables["contacts"], paths["contacts"], first)
-    pf_counts = np.zeros(fedges.size - 1)
-    pf_over = 0
+    forces_kept: list | None = []  # each chunk's F, binned once <F> is known (after the loop)
+    n_kept = 0
+    streams: dict = {}
     pc_counts = np.zeros(N_X_BINS)  # deflection angles x in [0, pi] (P_C figure)
     acc: dict[str, list] = {
         k: [] for k in ("steps", "fabric", "hist", "network", "cluster", "pairs", "cv", "stress")
     }
-    for c, g in iter_step_chunks(tables["contacts"], tables["grains"], paths, first):
+    for c, g in iter_step_chunks(tables["contacts"], tables["grains"], paths, first, streams):
         steps, local_g, counts = np.unique(g["step"], return_inverse=True, return_counts=True)
         if np.any(counts != N):
             bad = steps[np.nonzero(counts != N)[0][0]]
@@ -329,7 +350,7 @@ def _sampled_sums(tables, paths, run, series, warnings):
         deltas = offset_array(t, shear, box) if shear != 0.0 else np.zeros(S)
         acc["pairs"].append(forces.pair_step_sums(X, Y, gf.reshape(S, N), deltas, box, redges, D))
         # pre-collisional velocity correlation over colliding contacts (SPEC 4, Eq. precoll)
-        DVX = VX - streaming_velocity_array(Y, shear, box)
+        DVX, _ = stress.fluctuation_velocity(Y, VX, VY, shear, box)
         coll = c["un_pre"] < 0
         li, lj = loc[coll], loc[coll]
         ui = DVX[li, ci[coll]] * nx[coll] + VY[li, ci[coll]] * ny[coll]
@@ -339,12 +360,28 @@ def _sampled_sums(tables, paths, run, series, warnings):
         cv[:, 1] = np.bincount(li, minlength=S)
         cv[:, 2] = np.sum(M * (DVX * DVX + VY * VY), axis=1) / (N * mass_mean)
         acc["cv"].append(cv)
-        if np.isfinite(f_mean) and f_mean > 0:
+        if forces_kept is not None:
+            forces_kept.append(F)
+            n_kept += F.size
+            if n_kept > FORCE_KEEP_ROWS:  # too many to hold: read the forces again below
+                forces_kept = None
+    if not acc["steps"]:
+        raise UserError(f"{str(paths['grains'])!r} has no sampled steps after the transient")
+    cs = streams["contacts"]
+    n_contacts_total = cs.force_rows
+    f_mean = cs.force_sum / n_contacts_total if n_contacts_total else math.nan
+    pf_counts = np.zeros(fedges.size - 1)
+    pf_over = 0
+    if np.isfinite(f_mean) and f_mean > 0:
+        if forces_kept is None:
+            forces_kept = (
+                b["force"][b["step"] >= first]
+                for b in _batches(tables["contacts"], ["step", "force"], paths["contacts"])
+            )
+        for F in forces_kept:  # counts are integers: binning in any pieces gives the same sums
             h, o = forces.force_histogram(F, f_mean, fedges)
             pf_counts += h
             pf_over += o
-    if not acc["steps"]:
-        raise UserError(f"{str(paths['grains'])!r} has no sampled steps after the transient")
     out = {k: np.concatenate(v) for k, v in acc.items()}
     out.update(
         theta_edges=theta_edges,

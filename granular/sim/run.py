@@ -55,7 +55,7 @@ from granular.sim.engine import Engine
 from granular.sim.packing import box_side, diameters, initial_velocities, random_packing
 from granular.sim.params import MAX_STEP_DISPLACEMENT, RunParams, load_scene
 from granular.sim.progress import DEFAULT_EVERY, Progress
-from granular.tables import TableWriter, file_metadata
+from granular.tables import TableWriter, file_metadata, iter_batches, to_numpy
 
 CHUNK_MAX = 2000  # longest compiled chunk between returns to Python (progress, checks)
 # this many consecutive steps without a converged solve stop the run
@@ -158,9 +158,8 @@ def _merge_segments(parts: Path, out: Path, nseg: int, meta) -> None:
             for k in range(nseg):
                 # streamed in record batches: memory bounded by the batch, not the segment
                 pf = pq.ParquetFile(parts / f"{name}.{k:05d}.parquet")
-                for b in pf.iter_batches(batch_size=1 << 18):
-                    w.append({c: b.column(j).to_numpy(zero_copy_only=False)
-                              for j, c in enumerate(b.schema.names)})  # fmt: skip
+                for b in iter_batches(pf, batch_size=1 << 18):
+                    w.append(b)
 
 
 def _relative_errors(p_s, s_s) -> tuple[float, float, bool]:
@@ -180,10 +179,11 @@ def _steady_series(parts: Path, nseg: int, first_step: int):
     cols = ["step", "sigma_s_xx", "sigma_s_yy", "sigma_s_xy"]
     p_s, s_s = [], []
     for k in range(nseg):
-        t = pq.read_table(parts / f"series.{k:05d}.parquet", columns=cols).to_pandas()
-        t = t[t.step >= first_step]
-        p_s.append(0.5 * (t.sigma_s_xx.to_numpy() + t.sigma_s_yy.to_numpy()))
-        s_s.append(-t.sigma_s_xy.to_numpy())
+        t = pq.read_table(parts / f"series.{k:05d}.parquet", columns=cols)
+        t = {c: to_numpy(t.column(c)) for c in cols}  # (no pandas: granular.tables.to_numpy)
+        keep = t["step"] >= first_step
+        p_s.append(0.5 * (t["sigma_s_xx"][keep] + t["sigma_s_yy"][keep]))
+        s_s.append(-t["sigma_s_xy"][keep])
     return p_s, s_s
 
 

@@ -241,3 +241,44 @@ def test_cli_error_is_one_line(tmp_path, capsys):
     assert cli.main(["reduce", str(tmp_path / "missing")]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("granular reduce: error:") and "\n" not in err
+
+
+def test_pf_is_the_histogram_of_every_sampled_force(cells, shear_obs, monkeypatch):
+    """P(f) from one streamed read equals the histogram of F / <F> over all contacts at or
+    after the transient, taken straight from the table; the fallback that reads the forces a
+    second time (more than FORCE_KEEP_ROWS contacts) gives the same bits."""
+    t = pq.read_table(cells / "shear" / "contacts.parquet", columns=["step", "force"])
+    f = t.column("force").to_numpy()[t.column("step").to_numpy() >= TRANSIENT]
+    edges = np.asarray(shear_obs[1]["f_edges"])
+    counts, _ = np.histogram(f / f.mean(), bins=edges)
+    total = f.size  # every force is below the last edge here: no overflow
+    assert np.all(f / f.mean() < edges[-1])
+    np.testing.assert_allclose(shear_obs[1]["P_f"] * total * np.diff(edges), counts, rtol=1e-12)
+    monkeypatch.setattr(red, "FORCE_KEEP_ROWS", 1)
+    obs, dists = red.reduce_cell(cells / "shear")
+    assert np.array_equal(dists["P_f"], shear_obs[1]["P_f"])
+    assert obs["Pf_mode"] == shear_obs[0]["Pf_mode"]
+
+
+def test_a_reduce_process_imports_neither_pandas_nor_reads_a_table_twice(cells, tmp_path):
+    """`granular reduce` as a user runs it (a fresh process): pandas is never imported
+    (its import was 0.2-0.4 s of every reduce), and each table is opened and read once."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, pyarrow.parquet as pq\n"
+        "reads = []\n"
+        "orig = pq.ParquetFile.iter_batches\n"
+        "def spy(self, *a, **k):\n"
+        "    reads.append(self.metadata.num_columns)\n"
+        "    return orig(self, *a, **k)\n"
+        "pq.ParquetFile.iter_batches = spy\n"
+        "from granular.cli import main\n"
+        f"rc = main(['reduce', {str(cells / 'shear')!r}, '--out', "
+        f"{str(tmp_path / 'obs.json')!r}])\n"
+        "assert rc == 0, rc\n"
+        "print('pandas' in sys.modules, len(reads))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["False", "3"], out.stdout + out.stderr
