@@ -123,3 +123,27 @@ def test_blocking_curve_plateaus_at_the_analytic_error():
     assert errs[0] < 0.4 * analytic  # naive error far too small
     plateau = errs[(sizes >= 256) & (sizes <= 2048)]
     assert np.all(np.abs(plateau / analytic - 1) < 0.35)
+
+
+def test_error_log_sd_is_the_spread_of_ln_err():
+    """sd(ln err) of a block error from nb block means: 1/sqrt(2 (nb - 1)) for Gaussian block
+    means (chi-square with nb - 1 dof), larger for heavier tails (Laplace: kurtosis 6); both
+    against the spread of ln(err) over many independent sets of block means."""
+    rng = np.random.default_rng(8)
+    nb = 40
+    for draw, kurt in ((rng.standard_normal, 3.0), (lambda s: rng.laplace(size=s), 6.0)):
+        bms = draw((4000, nb))
+        spread = np.std(np.log(bms.std(axis=1, ddof=1)))
+        est = np.array([stats.error_log_sd(b) for b in bms[:400]])
+        exact = math.sqrt((kurt - (nb - 3) / (nb - 1)) / (4 * nb))
+        assert spread == pytest.approx(exact, rel=0.1)
+        # the kurtosis is estimated from the same 40 block means: a little low
+        assert np.sqrt(np.mean(est**2)) == pytest.approx(spread, rel=0.2)
+    assert math.isnan(stats.error_log_sd([1.0, 2.0, 3.0]))
+
+
+def test_min_blocks_caps_the_block_length_and_flags_it():
+    x = ar1(np.random.default_rng(9), 0.95, 400)  # tau_int ~ 19.5: 10 tau does not fit 20 times
+    r = stats.block_average(x, min_blocks=20)
+    assert r.n_blocks >= 20 and r.block == 20 and r.limited
+    assert stats.block_average(x).n_blocks < 20  # without the cap: fewer, longer blocks
