@@ -54,6 +54,10 @@ equilibrium:           # e = 1, gamma_dot = 0, at every nu: chi(nu), xi_el(nu)
   tol: 1.0e-4
   sample_every: 0.1
 
+equilibrium_dt:        # the elastic runs again at three dt (issue 12): chi and chi_virial
+  enabled: true        # at dt -> 0 (convergence.csv, rows e = 1); results/equilibrium_dt/
+  dt: [0.002, 0.001, 0.0005]  # [d / sqrt(T0)]; time, T0, tol as in equilibrium above
+
 speed_vs_error:        # the solver tolerance at fixed dt (issue 5; dt: see dt_bias.csv)
   cells:               # dilute, dense, near jamming (also the cells of the dt-bias table)
     - {e: 0.5, nu: 0.3}

@@ -38,6 +38,10 @@ equilibrium:
   transient: 4.0
   dt: 0.001
 
+equilibrium_dt:              # chi and chi_virial at dt -> 0 (issue 12), four dt (a
+  enabled: true              # quadratic can be tested), equilibrium's time and T0
+  dt: [0.002, 0.001, 0.0005, 0.00025]
+
 speed_vs_error:
   dt: [0.005, 0.0025, 0.001, 0.0005]
   tol: [1.0e-2, 1.0e-3, 1.0e-4, 1.0e-5, 1.0e-6]

@@ -33,6 +33,10 @@ equilibrium:
   tol: 1.0e-4
   sample_every: 0.1
 
+equilibrium_dt:                  # chi and chi_virial at three dt (issue 12), 200 grains
+  enabled: true
+  dt: [0.004, 0.002, 0.001]
+
 speed_vs_error:
   cells:
     - {e: 0.0, nu: 0.7}

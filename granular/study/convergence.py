@@ -42,6 +42,12 @@ this module turns those runs into the limit dt -> 0, per (e, nu) and per observa
    reports the count, and ``richardson(..., order=2)`` is there for four dt or more.
    Two dt give the line through them (dof 0, chi2_dof NaN); one dt gives no limit (NaN).
 
+Elastic equilibrium runs among the runs (``mode`` equilibrium: e = 1, no shear; config
+``equilibrium_dt``, ``results/equilibrium_dt/nu={nu}/dt={dt}/``) are extrapolated the same
+way for :data:`EQUILIBRIUM_FIT_OBSERVABLES` (chi from the collision rate, chi_virial from
+the virial pressure, their ratio): the rows of e = 1 in ``convergence.csv`` (no sheared
+cell has e = 1); they enter no other table.
+
 Tables (``granular collect --runs ... --out-convergence ...``; lists in a CSV cell are
 ``;``-joined numbers, ``%.10g``, in increasing dt):
 
@@ -93,6 +99,11 @@ FIT_OBSERVABLES = (
     "lhs_p", "lhs_s", "lhs_xx", "rhs_p", "rhs_s", "rhs_xx",
     *(f"rhs_{part}_{est}" for est in ESTIMATORS for part in RHS_PARTS),
 )  # fmt: skip
+# the observables extrapolated from the elastic runs at several dt (config equilibrium_dt;
+# rows e = 1 of convergence.csv, a restitution no sheared cell has): chi from the collision
+# rate, chi from the virial pressure, and their ratio (error: the two relative errors in
+# quadrature, an upper bound as both rise with the collision count of the same run)
+EQUILIBRIUM_FIT_OBSERVABLES = ("chi", "chi_virial", "chi_virial_over_chi")
 # the observables of the dt-bias table and figure (issue 16 item 2)
 BIAS_OBSERVABLES = ("p_s", "s_s", "z", "lhs_p")
 
@@ -433,6 +444,11 @@ def read_runs(dirs) -> pd.DataFrame:
             except (TypeError, ValueError):
                 raise UserError(f"run {str(d)!r} does not say its {k}") from None
         row["seed"] = int(params.get("seed", 0))
+        if row.get("mode") == "equilibrium":
+            # an elastic run of the time-step series: chi, chi_virial and their ratio
+            row.update(_chi_ratio(row))
+            rows.append(row)
+            continue
         steps = float(run.get("steps", math.nan))
         strain = steps * float(row["dt"]) * float(params.get("shear_rate", 1.0))
         wall = float(run.get("wall_s", math.nan))
@@ -443,6 +459,8 @@ def read_runs(dirs) -> pd.DataFrame:
     if not rows:
         raise UserError("no runs given")
     df = pd.DataFrame(rows)
+    if "mode" not in df.columns:
+        df["mode"] = "shear"
     # the reduction's rhs per estimator where it wrote them, else collect's recomputation
     rhs = collapse_table(df)
     for part in RHS_PARTS:
@@ -450,6 +468,27 @@ def read_runs(dirs) -> pd.DataFrame:
             for c in (f"rhs_{part}_{est}", f"rhs_{part}_{est}_err"):
                 df[c] = rhs[c].to_numpy()
     return df
+
+
+def _chi_ratio(row: dict) -> dict:
+    """chi_virial / chi of an elastic run and its error (relative errors in quadrature)."""
+    try:
+        cv, cc = float(row["chi_virial"]), float(row["chi"])
+        ev, ec = float(row["chi_virial_err"]), float(row["chi_err"])
+    except (KeyError, TypeError, ValueError):
+        return {"chi_virial_over_chi": math.nan, "chi_virial_over_chi_err": math.nan}
+    r = cv / cc if cc else math.nan
+    return {
+        "chi_virial_over_chi": r,
+        "chi_virial_over_chi_err": abs(r) * math.hypot(ev / cv, ec / cc) if cv and cc else math.nan,
+    }
+
+
+def is_equilibrium(runs: pd.DataFrame) -> np.ndarray:
+    """Mask of the elastic equilibrium runs (``mode`` = equilibrium) among ``runs``."""
+    if "mode" not in runs.columns:
+        return np.zeros(len(runs), bool)
+    return (runs["mode"] == "equilibrium").to_numpy()
 
 
 # ---------------------------------------------------------------- tables ------------------
@@ -490,10 +529,23 @@ def error_scales(runs: pd.DataFrame, observables=FIT_OBSERVABLES) -> dict[str, f
     return {k: error_scale(_groups(runs, k)) for k in observables}
 
 
-def convergence_tables(runs: pd.DataFrame, observables=FIT_OBSERVABLES):
+def convergence_tables(
+    runs: pd.DataFrame, observables=FIT_OBSERVABLES, eq_observables=EQUILIBRIUM_FIT_OBSERVABLES
+):
     """(convergence, points) tables of the runs (module docstring; columns
     :data:`CONVERGENCE_COLUMNS`, :data:`POINT_COLUMNS`), rows sorted by e, nu, observable
-    (and dt). An observable absent from every run is skipped."""
+    (and dt). An observable absent from every run is skipped. Elastic equilibrium runs
+    (:func:`is_equilibrium`) give ``eq_observables`` only, in convergence rows of e = 1;
+    the points table holds the sheared runs only (its readers pick cells by nearest e)."""
+    eq = is_equilibrium(runs)
+    conv, points = _convergence_rows(runs[~eq], observables)
+    if eq.any():
+        conv_eq, _ = _convergence_rows(runs[eq], eq_observables)
+        conv = pd.concat([conv, conv_eq], ignore_index=True) if len(conv) else conv_eq
+    return conv, points
+
+
+def _convergence_rows(runs: pd.DataFrame, observables):
     observables = [k for k in observables if k in runs.columns]
     scales = error_scales(runs, observables)
     conv, points = [], []
@@ -701,11 +753,12 @@ def write_convergence_tables(args) -> None:
     cells = parse_cells(args.dt_bias_cells) if args.dt_bias_cells else None
     runs = read_runs(args.runs)
     conv, pts = convergence_tables(runs)
+    eq = is_equilibrium(runs)
     tables = [(args.out_convergence, conv)]
     if args.out_convergence_points:
         tables.append((args.out_convergence_points, pts))
     if args.out_seed_consistency:
-        tables.append((args.out_seed_consistency, seed_consistency_table(runs)))
+        tables.append((args.out_seed_consistency, seed_consistency_table(runs[~eq])))
     if args.out_dt_bias:
         tables.append((args.out_dt_bias, dt_bias_table(pts, cells)))
     if args.out_collapse_limit:
@@ -713,9 +766,15 @@ def write_convergence_tables(args) -> None:
     for path, df in tables:
         write_csv(df, path)
         print(f"{path}: {len(df)} rows")
-    n_cells = len(runs.groupby(["e", "nu"]))
-    multi = sum(len(s) >= 2 for _, s in runs.groupby(["e", "nu", "dt"]))
-    print(f"{len(runs)} runs, {n_cells} cells, {multi} (e, nu, dt) with several seeds")
+    sheared = runs[~eq]
+    n_cells = len(sheared.groupby(["e", "nu"]))
+    multi = sum(len(s) >= 2 for _, s in sheared.groupby(["e", "nu", "dt"]))
+    print(f"{len(sheared)} runs, {n_cells} cells, {multi} (e, nu, dt) with several seeds")
+    if eq.any():
+        r = conv[(conv["e"] == 1.0) & (conv["observable"] == "chi_virial_over_chi")]
+        print(f"{int(eq.sum())} elastic runs at several dt; chi_virial / chi at dt -> 0: "
+              + ", ".join(f"nu {x.nu:g}: {x.extrapolated:.4f} +- {x.extrapolated_err:.4f}"
+                          for x in r.itertuples()))  # fmt: skip
     scales = pts.drop_duplicates("observable").set_index("observable")["error_scale"]
     big = scales[scales > 1.0].sort_values(ascending=False)
     if len(big):

@@ -147,6 +147,18 @@ class Plan:
         """nu of the elastic runs: every nu of the grid and of the sweep."""
         return sorted({*self.nu_values, *(p[1] for p in self.sweep_points())}, key=float)
 
+    @property
+    def equilibrium_dt_runs(self) -> list[tuple[str, str]]:
+        """(nu, dt) of the elastic runs at several time steps (config ``equilibrium_dt``,
+        issue 12; none unless enabled): every nu of the grid at every dt, under
+        ``results/equilibrium_dt/nu={nu}/dt={dt}/``. Their length and other settings are
+        ``equilibrium``'s."""
+        spec = self.config.get("equilibrium_dt") or {}
+        if not spec.get("enabled"):
+            return []
+        dts = sorted({fmt(dt) for dt in spec.get("dt") or []}, key=float)
+        return [(nu, dt) for nu in self.nu_values for dt in dts]
+
     # ------------------------------------------------------------ cost model
 
     def us_per_grain_step(self, nu) -> float:
@@ -188,8 +200,9 @@ class Plan:
 
     def jobs(self) -> list[dict]:
         """Every simulation of the config with its expected cost: dicts with ``kind``
-        (cell, seed, equilibrium, size, size_equil, sweep), ``e``, ``nu``, ``dt``, ``least``,
-        ``most`` [min]; ``size_series`` runs only when enabled."""
+        (cell, seed, equilibrium, equilibrium_dt, size, size_equil, sweep), ``e``, ``nu``,
+        ``dt``, ``least``, ``most`` [min]; ``size_series`` and ``equilibrium_dt`` runs only
+        when enabled."""
         out = []
         for e, nu, dt in self.cells:
             lo, hi = self.cell_minutes(nu, dt)
@@ -201,6 +214,10 @@ class Plan:
             m = self.expected_minutes(nu, self.equil["dt"], self.equil["time"]) + self.overhead_min
             out.append({"kind": "equilibrium", "e": "1", "nu": nu, "dt": fmt(self.equil["dt"]),
                         "least": m, "most": m})  # fmt: skip
+        for nu, dt in self.equilibrium_dt_runs:
+            m = self.expected_minutes(nu, dt, self.equil["time"]) + self.overhead_min
+            out.append({"kind": "equilibrium_dt", "e": "1", "nu": nu, "dt": dt, "least": m,
+                        "most": m})  # fmt: skip
         size = self.config.get("size_series") or {}
         if size.get("enabled"):
             # workflow/rules/size.smk: every N at every cell, the extra runs, each with its
@@ -277,12 +294,12 @@ def format_estimate(plan: Plan, cores: int) -> str:
     lines = [
         f"N = {plan.n_grains}, threads per job = {plan.config.get('threads', 1)}, "
         f"{len(plan.e_values)} e x {len(plan.nu_values)} nu",
-        f"{'runs':<12} {'jobs':>6} {'core-min (least)':>17} {'core-min (most)':>16}",
+        f"{'runs':<14} {'jobs':>6} {'core-min (least)':>17} {'core-min (most)':>16}",
     ]
     for kind, k in est["kinds"].items():
-        lines.append(f"{kind:<12} {k['jobs']:>6} {k['least']:>17.1f} {k['most']:>16.1f}")
+        lines.append(f"{kind:<14} {k['jobs']:>6} {k['least']:>17.1f} {k['most']:>16.1f}")
     lo, hi = est["core_minutes"]
-    lines.append(f"{'total':<12} {est['jobs']:>6} {lo:>17.1f} {hi:>16.1f}")
+    lines.append(f"{'total':<14} {est['jobs']:>6} {lo:>17.1f} {hi:>16.1f}")
     wlo, whi = est["wall_minutes"]
     lines.append(
         f"longest job {est['longest_job_min']:.1f} min; on {cores} cores: "

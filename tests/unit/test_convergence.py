@@ -357,6 +357,15 @@ def test_collect_runs_command_writes_every_table(tmp_path):
                                                      "z_err": 0.01, "lhs_p": 0.5,
                                                      "lhs_p_err": 0.02})  # fmt: skip
             dirs.append(str(d))
+    # elastic runs at three dt (config equilibrium_dt): chi = 7.5 (1 + 20 dt) exactly and
+    # chi_virial = 0.96 chi, so the limits are 7.5, 7.2 and 0.96, in rows e = 1
+    for dt in DT:
+        d = tmp_path / f"equilibrium_dt/nu=0.7/dt={dt:g}"
+        chi = 7.5 * (1 + 20 * dt)
+        write_run(d, 1.0, 0.7, float(dt), 0, {"mode": "equilibrium", "chi": chi,
+                                              "chi_err": 0.01 * chi, "chi_virial": 0.96 * chi,
+                                              "chi_virial_err": 0.0096 * chi})  # fmt: skip
+        dirs.append(str(d))
     out = {k: tmp_path / "tables" / f"{k}.csv" for k in
            ("convergence", "points", "seeds", "bias", "collapse_limit")}  # fmt: skip
     r = subprocess.run(
@@ -378,6 +387,22 @@ def test_collect_runs_command_writes_every_table(tmp_path):
     assert seeds.set_index("observable").loc["p_s", "n_pairs"] == 3
     assert len(pd.read_csv(out["bias"])) == 4 * 3 - 3  # s_s is absent: 3 observables x 3 dt
     assert set(pd.read_csv(out["collapse_limit"]).version) == {"dt -> 0", "finest dt"}
+    eq = conv[conv.e == 1.0].set_index("observable")
+    assert sorted(eq.index) == ["chi", "chi_virial", "chi_virial_over_chi"]
+    assert eq.loc["chi", "extrapolated"] == pytest.approx(7.5)
+    assert eq.loc["chi_virial", "extrapolated"] == pytest.approx(7.2)
+    assert eq.loc["chi_virial_over_chi", "extrapolated"] == pytest.approx(0.96)
+    assert eq.loc["chi", "dt_values"] == "0.0005;0.001;0.002"
+    # the ratio's error at each dt: 0.96 sqrt(0.01^2 + 0.01^2); its limit's error is the
+    # fit's: equal errors s at x = (1, 2, 4) 5e-4, s sqrt(sum x^2 / (n Sxx)) = s sqrt(21/14)
+    s_ratio = 0.96 * math.hypot(0.01, 0.01)
+    assert eq.loc["chi_virial_over_chi", "extrapolated_err"] == pytest.approx(
+        s_ratio * math.sqrt(1.5)
+    )
+    # the elastic runs enter no other table
+    assert 1.0 not in set(pd.read_csv(out["points"]).e)
+    assert 1.0 not in set(pd.read_csv(out["bias"]).e)
+    assert "chi_virial / chi at dt -> 0: nu 0.7: 0.9600" in r.stdout
 
 
 def test_collect_runs_bad_input_is_one_line(tmp_path):

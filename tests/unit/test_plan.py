@@ -75,6 +75,26 @@ def test_cost_model_by_hand():
     assert est["wall_minutes"][1] == pytest.approx(max(total / 2, est["longest_job_min"]))
 
 
+def test_equilibrium_time_step_series():
+    """config equilibrium_dt (issue 12): every grid nu at every dt, equilibrium's duration;
+    none unless enabled. 10 time units at dt 5e-4, N = 1000: 2e7 grain-steps at 1 us
+    (nu = 0.3) is 20 s = 1/3 min, + 6 s overhead."""
+    assert Plan(CFG).equilibrium_dt_runs == []
+    cfg = merge(CFG, {"equilibrium_dt": {"enabled": True, "dt": [0.001, 0.0005, 0.002]}})
+    p = Plan(cfg)
+    want = [(nu, dt) for nu in ("0.3", "0.7") for dt in ("0.0005", "0.001", "0.002")]
+    assert p.equilibrium_dt_runs == want
+    jobs = [j for j in p.jobs() if j["kind"] == "equilibrium_dt"]
+    assert len(jobs) == 6 and all(j["e"] == "1" for j in jobs)
+    j = next(j for j in jobs if j["nu"] == "0.3" and j["dt"] == "0.0005")
+    assert j["most"] == pytest.approx(10 / 0.0005 * 1000 * 1e-6 / 60 + 0.1)
+    off = merge(cfg, {"equilibrium_dt": {"enabled": False}})
+    assert (
+        Plan(off).equilibrium_dt_runs == []
+        and "equilibrium_dt" not in Plan(off).estimate()["kinds"]
+    )
+
+
 def test_merge_is_snakemakes():
     base = {"a": {"x": 1, "y": [1, 2]}, "b": 2}
     assert merge(base, {"a": {"y": [3]}}) == {"a": {"x": 1, "y": [3]}, "b": 2}

@@ -84,6 +84,7 @@ figures:
   xi_estimator: corr
   xi_threshold: 1.25
 size_series: {enabled: false}  # on in the default config; the tiny study stays tiny
+equilibrium_dt: {enabled: false}  # likewise (elastic runs at three dt, issue 12)
 """
 
 
@@ -131,6 +132,8 @@ def test_default_target_is_the_study(tmp_path):
     assert counts.get("simulate") == str(6 * 14 * 3)
     assert counts.get("simulate_seed") == str(6 * 7 * 2)
     assert counts.get("equilibrate") == "14"
+    # the elastic runs again at three dt (equilibrium_dt), each reduced
+    assert counts.get("equilibrate_dt") == counts.get("reduce_equilibrium_dt") == str(14 * 3)
     assert counts.get("size_simulate") == str(4 * 2)
     assert counts.get("convergence") == "1"
 
@@ -248,6 +251,29 @@ def test_results_dir_separates_trees(tmp_path):
         assert len(paths) > 20, r.stdout[-2000:]
         outside = [p for p in paths if not p.startswith(root)]
         assert not outside, outside[:5]
+
+
+@needs_snakemake
+def test_equilibrium_time_step_series_is_planned_and_switched_off(tmp_path):
+    """config equilibrium_dt (issue 12): the quick config runs its elastic runs at three dt
+    (3 nu x 3 dt), each reduced, under results/quick/equilibrium_dt/, as inputs of the
+    convergence table; `equilibrium_dt: {enabled: false}` in a further --configfile plans
+    none, and the existing elastic runs (results/.../equilibrium/nu=...) are planned
+    either way."""
+    wd = workdir(tmp_path)
+    quick = ("--configfile", "config/quick.yaml")
+    r = snakemake(wd, "-n", "-j2", *quick)
+    assert r.returncode == 0, (r.stdout + r.stderr)[-2000:]
+    out = r.stdout + r.stderr
+    counts = _job_counts(out)
+    assert counts.get("equilibrate_dt") == counts.get("reduce_equilibrium_dt") == "9"
+    assert counts.get("equilibrate") == "3"
+    assert "results/quick/equilibrium_dt/nu=0.79/dt=0.001/observables.json" in out
+    (wd / "off.yaml").write_text("equilibrium_dt: {enabled: false}\n")
+    r = snakemake(wd, "-n", "-j2", *quick, "off.yaml")
+    assert r.returncode == 0, (r.stdout + r.stderr)[-2000:]
+    counts = _job_counts(r.stdout + r.stderr)
+    assert "equilibrate_dt" not in counts and counts.get("equilibrate") == "3"
 
 
 @needs_snakemake

@@ -82,6 +82,11 @@ def eq_dir(nu):
     return f"{RESULTS}/equilibrium/nu={fmt(nu)}"
 
 
+def eq_dt_dir(nu, dt):
+    """An elastic run of the time-step series (issue 12), apart from eq_dir's runs."""
+    return f"{RESULTS}/equilibrium_dt/nu={fmt(nu)}/dt={fmt(dt)}"
+
+
 def sweep_dir(e, nu, dt, tol):
     return f"{RESULTS}/speed_vs_error/cells/e={fmt(e)}/nu={fmt(nu)}/dt={fmt(dt)}/tol={fmt(tol)}"
 
@@ -91,6 +96,9 @@ SWEEP_POINTS = PLAN.sweep_points()
 EQ_NU = PLAN.equilibrium_nu()
 # every run directory of the sheared grid, every seed (the convergence table's input)
 RUN_DIRS = [cell_dir(*c) for c in CELLS] + [seed_dir(*r) for r in SEED_RUNS]
+# the elastic runs at several dt (config equilibrium_dt; empty when off): chi and chi_virial
+# at dt -> 0, rows e = 1 of convergence.csv
+EQ_DT_DIRS = [eq_dt_dir(nu, dt) for nu, dt in PLAN.equilibrium_dt_runs]
 
 
 def nearest_cell(e, nu):
@@ -210,6 +218,12 @@ def sweep_runtime(wildcards, attempt):
 
 def eq_runtime(wildcards, attempt):
     m = expected_minutes(wildcards.nu, EQUIL["dt"], EQUIL["time"], config["n_grains"])
+    return runtime_min(m, attempt)
+
+
+def eq_dt_runtime(wildcards, attempt):
+    """An elastic run of the time-step series: equilibrium's duration at wildcards.dt."""
+    m = expected_minutes(wildcards.nu, wildcards.dt, EQUIL["time"], config["n_grains"])
     return runtime_min(m, attempt)
 
 

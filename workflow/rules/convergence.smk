@@ -45,12 +45,83 @@ rule reduce_seed:
         " --equilibrium {params.eq} --out {output.obs} > {log} 2>&1"
 
 
+rule equilibrate_dt:
+    """An elastic (e = 1) unsheared run at nu and time step dt (config equilibrium_dt,
+    issue 12): with the others of its nu, chi and chi_virial at dt -> 0. The same settings
+    as rule equilibrate but dt; a separate tree, as the sheared cells reduce against
+    results/equilibrium/nu={nu}/."""
+    input:
+        canonical,
+    output:
+        run=results_path("equilibrium_dt/nu={nu}/dt={dt}/run.json"),
+        series=results_path("equilibrium_dt/nu={nu}/dt={dt}/series.parquet"),
+        contacts=results_path("equilibrium_dt/nu={nu}/dt={dt}/contacts.parquet"),
+        grains=results_path("equilibrium_dt/nu={nu}/dt={dt}/grains.parquet"),
+    log:
+        results_path("logs/equilibrate_dt/nu={nu}/dt={dt}.log"),
+    benchmark:
+        results_path("benchmarks/equilibrate_dt/nu={nu}/dt={dt}.tsv")
+    conda:
+        "../envs/granular.yaml"
+    threads: config["threads"]
+    resources:
+        runtime=eq_dt_runtime,
+        mem_mb=sim_mem_mb,
+        cpus_per_task=lambda wc, threads: threads,
+    params:
+        out=lambda wc: eq_dt_dir(wc.nu, wc.dt),
+        n_grains=config["n_grains"],
+        seed=config["seed"],
+        poly=config["polydispersity"],
+        time=EQUIL["time"],
+        extra=EQUIL_EXTRA,
+        version=VERSION,
+        src=SRC["simulate"],
+    shell:
+        "NUMBA_NUM_THREADS={threads} granular simulate --resume"
+        " --shear-rate 0 --e 1 --nu {wildcards.nu} --dt {wildcards.dt} --time {params.time}"
+        " --out {params.out} --n-grains {params.n_grains} --seed {params.seed}"
+        " --polydispersity {params.poly} {params.extra} --threads {threads}"
+        " > {log} 2>&1"
+
+
+rule reduce_equilibrium_dt:
+    """Observables of an elastic run of the time-step series (omega, chi, chi_virial, ...)."""
+    input:
+        canonical,
+        run=results_path("equilibrium_dt/nu={nu}/dt={dt}/run.json"),
+        series=results_path("equilibrium_dt/nu={nu}/dt={dt}/series.parquet"),
+        contacts=results_path("equilibrium_dt/nu={nu}/dt={dt}/contacts.parquet"),
+        grains=results_path("equilibrium_dt/nu={nu}/dt={dt}/grains.parquet"),
+    output:
+        results_path("equilibrium_dt/nu={nu}/dt={dt}/observables.json"),
+    log:
+        results_path("logs/reduce_equilibrium_dt/nu={nu}/dt={dt}.log"),
+    benchmark:
+        results_path("benchmarks/reduce_equilibrium_dt/nu={nu}/dt={dt}.tsv")
+    conda:
+        "../envs/granular.yaml"
+    threads: 1
+    resources:
+        runtime=30,
+        mem_mb=sim_mem_mb,
+    params:
+        dir=lambda wc: eq_dt_dir(wc.nu, wc.dt),
+        version=VERSION,
+        src=SRC["reduce"],
+    shell:
+        "NUMBA_NUM_THREADS={threads} granular reduce {params.dir} --out {output}"
+        " > {log} 2>&1"
+
+
 rule convergence:
     """dt -> 0 limit per (e, nu, observable), the per-dt points, the seeds' consistency,
     the bias at each dt of the speed-vs-error cells, and the collapse's statistics."""
     input:
         obs=[f"{d}/observables.json" for d in RUN_DIRS],
         runs=[f"{d}/run.json" for d in RUN_DIRS],
+        # the elastic runs at several dt (none when equilibrium_dt is off): rows e = 1
+        eq_dt=[f"{d}/observables.json" for d in EQ_DT_DIRS],
         # z_tau (contacts that lasted a fixed time) is read from the contacts' age column
         contacts=[f"{d}/contacts.parquet" for d in RUN_DIRS],
     output:
@@ -78,7 +149,7 @@ rule convergence:
     conda:
         "../envs/granular.yaml"
     params:
-        dirs=" ".join(RUN_DIRS),
+        dirs=" ".join(RUN_DIRS + EQ_DT_DIRS),
         cells=" ".join(f"{fmt(c['e'])},{fmt(c['nu'])}" for c in SWEEP["cells"]),
         estimator=FIGS["xi_estimator"],
         version=VERSION,

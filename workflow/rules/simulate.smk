@@ -13,6 +13,16 @@ SHEAR_EXTRA = " ".join(
     ]
 )
 
+# the elastic runs' options (rule equilibrate, and equilibrate_dt of rules/convergence.smk)
+EQUIL_EXTRA = " ".join(
+    [
+        opt("--T0", EQUIL.get("T0")),
+        opt("--transient", EQUIL.get("transient")),
+        opt("--tol", EQUIL.get("tol")),
+        opt("--sample-every", EQUIL.get("sample_every")),
+    ]
+)
+
 
 rule simulate:
     """One sheared cell: N grains at packing fraction nu, restitution e, step dt."""
@@ -116,14 +126,7 @@ rule equilibrate:
         poly=config["polydispersity"],
         time=EQUIL["time"],
         dt=EQUIL["dt"],
-        extra=" ".join(
-            [
-                opt("--T0", EQUIL.get("T0")),
-                opt("--transient", EQUIL.get("transient")),
-                opt("--tol", EQUIL.get("tol")),
-                opt("--sample-every", EQUIL.get("sample_every")),
-            ]
-        ),
+        extra=EQUIL_EXTRA,
         version=VERSION,
         src=SRC["simulate"],
     shell:

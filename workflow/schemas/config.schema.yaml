@@ -258,6 +258,21 @@ properties:
       strain: {$ref: "#/definitions/positive"}
       transient: {$ref: "#/definitions/positive"}
     default: {enabled: false}
+  equilibrium_dt:
+    description: >
+      elastic equilibrium runs at several time steps (issue 12): every nu of the grid at
+      every dt, the other settings of `equilibrium`, under
+      results/equilibrium_dt/nu={nu}/dt={dt}/; convergence.csv extrapolates their chi and
+      chi_virial to dt -> 0 (rows e = 1). Separate from results/equilibrium/nu={nu}/, the
+      runs the sheared cells are reduced against
+    type: object
+    additionalProperties: false
+    properties:
+      enabled: {type: boolean, default: false}
+      dt:
+        description: time steps [d / sqrt(T0)], at least two for a limit (three for its chi^2)
+        $ref: "#/definitions/positive_list"
+    default: {enabled: false}
   resources:
     description: cost model behind the cluster resource requests (no effect on results)
     type: object
