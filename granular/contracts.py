@@ -49,6 +49,9 @@ FIGURES = (
     "collapse",
     "collapse_estimators",
     "speed_vs_error",
+    # the solver tolerance on recorded steps against an exact solve (issue 16;
+    # granular.study.tolerance_replay)
+    "tolerance_replay",
     # the converged study (issue 12; granular.study.figures_limit): the collapse and z at
     # dt -> 0, and the dt part of speed against error as bias against that limit
     "collapse_limit",

@@ -2,9 +2,10 @@
 
 NAME is one of: stress_large_e, stress_small_e (normalised p and s against nu, C_v insets),
 polar (C(theta), F_bc(theta) of one cell), anisotropy, network (z, Phi, Psi), collapse,
-collapse_estimators, speed_vs_error; and from the convergence tables (granular collect
---runs): collapse_limit, network_limit, dt_bias (granular.study.figures_limit). --out names
-the PNG; the PDF gets the same stem.
+collapse_estimators, speed_vs_error (with the soft-contact peer, --peer),
+tolerance_replay (solver tol on recorded steps, --tolerance-replay, --advice); and from
+the convergence tables (granular collect --runs): collapse_limit, network_limit, dt_bias
+(granular.study.figures_limit). --out names the PNG; the PDF gets the same stem.
 """
 
 from __future__ import annotations
@@ -20,6 +21,20 @@ def add_arguments(parser) -> None:
     parser.add_argument("--collapse", metavar="CSV", help="results/tables/collapse.csv")
     parser.add_argument("--equilibrium", metavar="CSV", help="results/tables/equilibrium.csv")
     parser.add_argument("--speed-vs-error", metavar="CSV", help="results/tables/speed_vs_error.csv")
+    parser.add_argument(
+        "--peer",
+        metavar="CSV",
+        help="the soft-contact peer's table (benchmarks/data/peer_lammps.csv; speed_vs_error: "
+        "a missing file is said on its panel)",
+    )
+    parser.add_argument(
+        "--tolerance-replay", metavar="CSV", help="results/tables/tolerance_replay.csv"
+    )
+    parser.add_argument(
+        "--advice",
+        metavar="CSV",
+        help="results/tables/speed_advice.csv (tolerance_replay: the table beside it)",
+    )
     parser.add_argument("--cell", metavar="DIR", help="a reduced cell directory (polar figure)")
     parser.add_argument(
         "--cells", nargs="+", metavar="DIR", help="reduced cell directories (deflection figure)"
@@ -71,6 +86,9 @@ def main(args) -> int:
         equilibrium=args.equilibrium,
         cell=args.cell,
         speed_vs_error=args.speed_vs_error,
+        peer=args.peer,
+        tolerance_replay=args.tolerance_replay,
+        advice=args.advice,
         e_values=args.e_values,
         xi_estimator=args.xi_estimator,
         xi_threshold=args.xi_threshold,

@@ -1,6 +1,8 @@
 """Solver tolerance on the same problems: record steps, replay each at every tol (issue 16).
 
-granular tolerance-replay --out-steps CSV --out-table CSV [options]
+granular tolerance-replay --out-steps CSV [--out-table CSV] [options]
+granular tolerance-replay --from-steps CSV --out-table CSV [--error-table CSV]
+                          [--dt-bias CSV --out-advice CSV]
 
 For each cell a sheared run (N grains, time step dt, the recording tol) is advanced past a
 transient, then --steps steps are recorded, one every --every steps. Each recorded contact
@@ -157,8 +159,8 @@ def _check(args) -> list[tuple[float, float]]:
     check_range("--batch-s", args.batch_s, 0.0, 10.0, lo_open=True)
     if args.from_steps is None and not args.out_steps:
         raise UserError("--out-steps CSV is needed (or --from-steps CSV to summarise one)")
-    if not args.out_table:
-        raise UserError("--out-table CSV is needed")
+    if args.from_steps is not None and not args.out_table:
+        raise UserError("--from-steps needs --out-table CSV")
     if bool(args.dt_bias) != bool(args.out_advice):
         raise UserError("--out-advice and --dt-bias go together")
     for name in ("error_table", "from_steps", "dt_bias"):
@@ -229,9 +231,7 @@ def main(args) -> int:
             import json
 
             own = {tuple(c[:2]): c[2] for c in json.loads(side.read_text()).get("own_error", [])}
-        cells = [c for c in cells if ((steps["e"] == c[0]) & (steps["nu"] == c[1])).any()] or [
-            tuple(c) for c in steps[["e", "nu"]].drop_duplicates().to_numpy(float)
-        ]
+        cells = [tuple(c) for c in steps[["e", "nu"]].drop_duplicates().to_numpy(float)]
     else:
         import numba
 
@@ -263,7 +263,8 @@ def main(args) -> int:
         tr.write_table(steps, args.out_steps, meta, float_format="%.17g")
     if args.out_steps and args.from_steps and Path(args.out_steps) != Path(args.from_steps):
         tr.write_table(steps, args.out_steps, meta, float_format="%.17g")
-    tr.write_table(table, args.out_table, meta)
+    if args.out_table:
+        tr.write_table(table, args.out_table, meta)
     if advice is not None:
         tr.write_table(advice, args.out_advice, meta)
     show = ["e", "nu", "tol", "steps", "cpu_us_per_step", "p_s_err", "s_s_err",

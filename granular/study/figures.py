@@ -832,47 +832,174 @@ def _readable_log_axis(axis) -> None:
         axis.set_major_formatter(matplotlib.ticker.FuncFormatter(lambda v, _: f"{v:.3g}"))
 
 
-def fig_speed_vs_error(sve):
-    """Relative error of p^s, s^s and z against the finest (dt, tol) run of each cell,
-    against wall time per unit strain; circles vary dt, triangles vary tol."""
-    fig, axes = plt.subplots(1, 3, figsize=(14, 4.6), constrained_layout=True)
+#: columns of the soft-contact peer's table (benchmarks/peer_lammps.py, issue 16 item 3)
+PEER_COLUMNS = ("e", "nu", "engine", "k", "wall_s_per_strain", "observable",
+                "dev_from_limit", "dev_from_limit_err")  # fmt: skip
+_SVE_MARKERS = "o^sDvp<>h*X"
+
+
+def peer_table(path):
+    """The peer's table, or the sentence its panel says instead: ``(DataFrame | None,
+    message)``. No ``path``: ``(None, None)`` (no peer row). A missing file is no failure
+    (the peer is measured apart, benchmarks/peer_lammps.py); an unreadable one or one
+    without :data:`PEER_COLUMNS` is a :class:`UserError`."""
+    if path is None:
+        return None, None
+    if not Path(path).is_file():
+        return None, (f"no peer table {str(path)!r}:\nbenchmarks/peer_lammps.py writes it "
+                      "(LAMMPS is not a study dependency)")  # fmt: skip
+    df = read_table(path, "peer")
+    missing = [c for c in PEER_COLUMNS if c not in df.columns]
+    if missing:
+        raise UserError(f"peer table {str(path)!r} lacks the columns {', '.join(missing)}")
+    if not len(df):
+        return None, f"the peer table {str(path)!r} has no rows"
+    return df, None
+
+
+def _peer_panel(ax, sub: pd.DataFrame, k_markers: dict) -> None:
+    """One cell of the peer: |dev_from_limit| against wall time per unit strain, colour
+    per observable, marker per stiffness k (LAMMPS), a star for granular (rigid)."""
+    obs = [o for o in ("p_s", "s_s", "T") if o in set(sub["observable"])]
+    obs += sorted(set(sub["observable"]) - set(obs))
+    colours = {o: f"C{i}" for i, o in enumerate(obs)}
+    drew = False
+    for o in obs:
+        g = sub[sub["observable"] == o]
+        w, d, de = (
+            col(g, "wall_s_per_strain"),
+            np.abs(col(g, "dev_from_limit")),
+            col(g, "dev_from_limit_err"),
+        )
+        eng = g["engine"].astype(str).str.lower().to_numpy()
+        k = col(g, "k")
+        ok = np.isfinite(w) & np.isfinite(d) & (w > 0) & (d > 0)
+        lam = ok & (eng == "lammps") & np.isfinite(k)
+        if lam.any():
+            order = np.argsort(w[lam])
+            ax.plot(w[lam][order], d[lam][order], color=colours[o], lw=0.8)
+        for i in np.flatnonzero(ok):
+            m = "*" if eng[i] == "granular" else k_markers.get(k[i], "o")
+            ax.errorbar([w[i]], [d[i]], yerr=[[min(np.nan_to_num(de[i]), 0.9 * d[i])],
+                        [np.nan_to_num(de[i])]], color=colours[o], marker=m,
+                        ms=11 if m == "*" else 6, ls="none", capsize=2, lw=0.8)  # fmt: skip
+            drew = True
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    for axis in (ax.xaxis, ax.yaxis):
+        _readable_log_axis(axis)
+    ax.set_xlabel(r"wall time per unit strain  [s / $\dot\gamma t$]")
+    ax.set_ylabel(r"|deviation from the stiff limit|  (relative)  [-]")
+    e, nu = float(sub["e"].iloc[0]), float(sub["nu"].iloc[0])
+    ax.set_title(f"soft-contact peer, e = {e:g}, nu = {nu:g}", fontsize=9)
+    ax.grid(True, which="major", lw=0.3, alpha=0.5)
+    if not drew:
+        no_data(ax, "no point with a finite time and a nonzero deviation")
+    handles = [plt.Line2D([], [], color=colours[o], lw=3, label=o) for o in obs]
+    ax.legend(handles=handles, fontsize=7, loc="best", title="observable", title_fontsize=7)
+
+
+def fig_speed_vs_error(sve, peer=(None, None)):
+    """Top: relative error of p^s, s^s and z against the finest (dt, tol) run of each cell,
+    against wall time per unit strain, error bars the noise of the difference; one colour
+    per cell, one marker per (dt, tol) setting, named in the legend and the table on the
+    right (no text on the points). Bottom (when ``peer = (table, message)`` is given,
+    :func:`peer_table`): the soft-contact peer (LAMMPS) at each finite stiffness and the
+    rigid-contact granular run, |deviation from LAMMPS's infinite-stiffness limit| against
+    wall time per unit strain, a panel per cell of the peer table."""
+    peer_df, peer_msg = peer
+    with_peer = peer_df is not None or peer_msg is not None
+    rows = ([1.0, 0.9] if peer_df is not None else [1.0, 0.12]) if with_peer else [1.0]
+    fig = plt.figure(figsize=(17, 5.6 * sum(rows)), constrained_layout=True)
+    gs = fig.add_gridspec(len(rows), 4, width_ratios=[1, 1, 1, 1.45], height_ratios=rows)
     keys = (("p_s", r"$p^s$"), ("s_s", r"$s^s$"), ("z", r"$z$"))
-    cells = sve.groupby(["e", "nu"]) if len(sve) else []
-    for ax, (key, lab) in zip(axes, keys, strict=True):
+    cells = list(sve.groupby(["e", "nu"]).groups) if len(sve) else []
+    colour = {c: f"C{i % 10}" for i, c in enumerate(cells)}
+    pairs = zip(col(sve, "dt"), col(sve, "tol"), strict=True)
+    settings = {(d, t) for d, t in pairs if np.isfinite(d) and np.isfinite(t)}
+    settings = sorted(settings, key=lambda x: (-x[0], -x[1]))
+    marker = {st: _SVE_MARKERS[i % len(_SVE_MARKERS)] for i, st in enumerate(settings)}
+    for j, (key, lab) in enumerate(keys):
+        ax = fig.add_subplot(gs[0, j])
         drew = False
-        for k, ((e, nu), sub) in enumerate(cells):
+        for c in cells:
+            sub = sve[(sve["e"] == c[0]) & (sve["nu"] == c[1])].sort_values("wall_per_strain")
             w, err = col(sub, "wall_per_strain"), col(sub, f"err_{key}")
-            errerr = col(sub, f"err_{key}_err")
-            dt, tol = col(sub, "dt"), col(sub, "tol")
+            errerr = np.nan_to_num(col(sub, f"err_{key}_err"))
             ok = np.isfinite(w) & np.isfinite(err) & (err > 0) & (w > 0)
-            c = f"C{k % 10}"
-            for vary, marker in (("dt", "o"), ("tol", "^")):
-                other = tol if vary == "dt" else dt
-                m = ok & np.isclose(other, np.nanmin(other), rtol=1e-6, atol=0) if ok.any() else ok
-                if m.sum():
-                    order = np.argsort(w[m])
-                    ax.errorbar(
-                        w[m][order], err[m][order], yerr=np.nan_to_num(errerr[m][order]),
-                        marker=marker, color=c, lw=0.8, ms=5,
-                        label=f"e = {e:g}, nu = {nu:g}, vary {vary}",
-                    )  # fmt: skip
-                    for x, y, d, t in zip(w[m], err[m], dt[m], tol[m], strict=True):
-                        ax.annotate(
-                            f"{d:g}/{t:g}", (x, y), fontsize=7, xytext=(3, 3),
-                            textcoords="offset points",
-                        )  # fmt: skip
-                    drew = True
+            if not ok.any():
+                continue
+            ax.plot(w[ok], err[ok], color=colour[c], lw=0.6, alpha=0.6)
+            for x, y, ye, d, t in zip(w[ok], err[ok], errerr[ok], col(sub, "dt")[ok],
+                                      col(sub, "tol")[ok], strict=True):  # fmt: skip
+                ax.errorbar([x], [y], yerr=[[min(ye, 0.9 * y)], [ye]], color=colour[c],
+                            marker=marker.get((d, t), "o"), ms=6, ls="none", capsize=2,
+                            lw=0.7)  # fmt: skip
+            drew = True
         ax.set_xscale("log")
         ax.set_yscale("log")
         for axis in (ax.xaxis, ax.yaxis):
             _readable_log_axis(axis)
         ax.set_xlabel(r"wall time per unit strain  [s / $\dot\gamma t$]")
         ax.set_ylabel(f"relative error of {lab} vs finest (dt, tol)  [-]")
-        if drew:
-            ax.legend(fontsize=6)
-        else:
+        ax.grid(True, which="major", lw=0.3, alpha=0.5)
+        if not drew:
             no_data(ax, "no run with a positive error")
-    fig.suptitle("Speed against error (labels: dt/tol; reference runs have error 0, not shown)")
+    side = fig.add_subplot(gs[0, 3])
+    side.axis("off")
+    handles = [plt.Line2D([], [], color=colour[c], lw=3, label=f"e = {c[0]:g}, nu = {c[1]:g}")
+               for c in cells]  # fmt: skip
+    handles += [plt.Line2D([], [], color="k", marker=m, ls="none",
+                           label=f"dt = {d:g}, tol = {t:g}")
+                for (d, t), m in marker.items()]  # fmt: skip
+    side.legend(handles=handles, loc="upper left", fontsize=7, frameon=False, ncol=2)
+
+    def _err(r, k):
+        v, ve = r[f"err_{k}"], r[f"err_{k}_err"]
+        if bool(r["is_reference"]):
+            return "ref"
+        return "-" if not np.isfinite(v) else f"{v:.2g} ± {ve:.1g}"
+
+    text = [[f"{r['e']:g}, {r['nu']:g}", f"{r['dt']:g}", f"{r['tol']:g}",
+             f"{r['wall_per_strain']:.3g}"] + [_err(r, k) for k, _ in keys]
+            for _, r in sve.iterrows()]  # fmt: skip
+    if text:
+        h = min(0.62, 0.036 * (len(text) + 1))
+        t = side.table(cellText=text, colLabels=["e, nu", "dt", "tol", "s/strain", "err p^s",
+                                                 "err s^s", "err z"],
+                       colWidths=[0.12, 0.11, 0.1, 0.1, 0.19, 0.19, 0.19],
+                       cellLoc="center", bbox=[0.0, 0.02, 1.0, h])  # fmt: skip
+        t.auto_set_font_size(False)
+        t.set_fontsize(6.5)
+    if with_peer:
+        if peer_df is None:
+            ax = fig.add_subplot(gs[1, :3])
+            ax.axis("off")
+            ax.text(0.5, 0.5, peer_msg, ha="center", va="center", fontsize=10,
+                    transform=ax.transAxes)  # fmt: skip
+        else:
+            pcells = list(peer_df.groupby(["e", "nu"]).groups)[:3]
+            ks = sorted({k for k in col(peer_df, "k") if np.isfinite(k)})
+            k_markers = {k: "osD^vph<>"[i % 9] for i, k in enumerate(ks)}
+            for j, (e, nu) in enumerate(pcells):
+                ax = fig.add_subplot(gs[1, j])
+                _peer_panel(ax, peer_df[(peer_df["e"] == e) & (peer_df["nu"] == nu)], k_markers)
+            pside = fig.add_subplot(gs[1, 3])
+            pside.axis("off")
+            ph = [plt.Line2D([], [], color="k", marker=m, ls="none",
+                             label=f"LAMMPS, k = {k:g}") for k, m in k_markers.items()]  # fmt: skip
+            ph.append(plt.Line2D([], [], color="k", marker="*", ms=11, ls="none",
+                                 label="granular (rigid contacts)"))  # fmt: skip
+            pside.legend(handles=ph, loc="upper left", fontsize=8, frameon=False,
+                         title="peer: marker = engine, stiffness", title_fontsize=8)  # fmt: skip
+            pside.text(0.0, 0.45, "y: |value - LAMMPS's k -> inf limit| / limit,\n"
+                       "error bar: its error (seeds and the limit's fit);\n"
+                       "x: wall time per unit strain of one run\n(each engine on its own "
+                       "machine, see benchmarks/README.md)", fontsize=8, va="top",
+                       transform=pside.transAxes)  # fmt: skip
+    fig.suptitle("Speed against error: the sweep's error against the finest (dt, tol) run "
+                 "(reference runs have error 0, not shown)" + ("; below: soft contacts"
+                 if with_peer else ""), fontsize=10)  # fmt: skip
     return fig
 
 
@@ -888,6 +1015,9 @@ def make_figure(
     cell=None,
     speed_vs_error=None,
     e_values=None,
+    peer=None,
+    tolerance_replay=None,
+    advice=None,
     xi_estimator: str = "corr",
     xi_threshold: float = 1.25,
     cells=None,
@@ -921,6 +1051,11 @@ def make_figure(
         fig = fig_deflection(list(cells))
     elif name == "xi_vs_n":
         fig = fig_xi_vs_n(read_table(size, "N-series"))
+    elif name == "tolerance_replay":
+        from granular.study.tolerance_replay import fig_tolerance_replay
+
+        adv = read_table(advice, "speed-advice") if advice else None
+        fig = fig_tolerance_replay(read_table(tolerance_replay, "tolerance-replay"), adv)
     else:
-        fig = fig_speed_vs_error(read_table(speed_vs_error, "speed-vs-error"))
+        fig = fig_speed_vs_error(read_table(speed_vs_error, "speed-vs-error"), peer_table(peer))
     return save(fig, out)

@@ -138,8 +138,8 @@ REGIMES = {(0.5, 0.3): "dilute", (0.5, 0.7): "dense", (0.0, 0.79): "near jamming
 CELL_MATCH = 0.02
 ADVICE_COLUMNS = [
     "regime", "e", "nu", "dt_values", "dt_enough", "dt_enough_p_s", "dt_enough_s_s",
-    "dt_enough_z", "dt_enough_lhs_p", "dt_rel_err_p_s", "dt_rel_err_s_s", "tol_values",
-    "tol_enough", "tol_p_s_err", "tol_s_s_err", "tol_rel_err_p_s", "tol_rel_err_s_s",
+    "dt_enough_z", "dt_enough_lhs_p", "dt_not_excluded", "dt_rel_err_p_s", "dt_rel_err_s_s",
+    "tol_values", "tol_enough", "tol_p_s_err", "tol_s_s_err", "tol_rel_err_p_s", "tol_rel_err_s_s",
     "tol_cpu_us_per_step", "err_source",
 ]  # fmt: skip
 
@@ -166,6 +166,10 @@ def advice_table(dt_bias: pd.DataFrame, tol_table: pd.DataFrame) -> pd.DataFrame
     ``dt_enough``      the smaller of ``dt_enough_p_s`` and ``dt_enough_s_s`` (the stresses;
                        z and lhs_p are listed but do not enter, their bias being mostly
                        the dt dependence of the long-lived contacts' definition);
+    ``dt_not_excluded`` the largest dt (every smaller also) at which the bias of neither
+                       p^s nor s^s is shown to exceed that error at two of its own standard
+                       errors, ``|rel_bias| - 2 rel_bias_err < rel_err_one_run``: where it is
+                       larger than ``dt_enough`` the seeds do not resolve the bias there;
     ``dt_rel_err_*``   that one-run error at ``dt_enough`` (at the smallest dt if none);
     ``tol_enough``     the largest replayed tol whose stress errors (and every smaller
                        tol's) are below one default run's seed-scaled error of p^s and
@@ -187,6 +191,15 @@ def advice_table(dt_bias: pd.DataFrame, tol_table: pd.DataFrame) -> pd.DataFrame
             row[f"dt_enough_{q}"] = (
                 _largest_enough(sub["dt"], sub["enough"]) if len(sub) else math.nan
             )
+        st = cell[cell["observable"].isin(["p_s", "s_s"])]
+        below = (
+            (st["rel_bias"].abs() - 2 * st["rel_bias_err"] < st["rel_err_one_run"])
+            .groupby(st["dt"])
+            .all()
+        )
+        row["dt_not_excluded"] = (
+            _largest_enough(below.index.to_numpy(float), below.to_numpy()) if len(st) else math.nan
+        )
         both = (row["dt_enough_p_s"], row["dt_enough_s_s"])  # NaN (none enough) wins
         row["dt_enough"] = min(both) if all(map(math.isfinite, both)) else math.nan
         at = row["dt_enough"] if math.isfinite(row["dt_enough"]) else (dts[0] if dts else math.nan)

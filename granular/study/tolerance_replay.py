@@ -620,17 +620,19 @@ def _nearest(values: np.ndarray, target: float) -> float:
     return float(values[int(np.argmin(np.abs(values - target)))])
 
 
-def study_errors(points: pd.DataFrame, cells, dt: float) -> dict:
+def study_errors(points: pd.DataFrame, cells, dt: float, match: float = 0.02) -> dict:
     """Per cell, ``(rel. error of p^s, rel. error of s^s, source)`` of one default run
     from a ``convergence_points.csv`` table (module docstring: ``err_one_run / |value|``,
-    seed-scaled), at the nearest study cell and the nearest dt. Cells the table cannot
-    match (no p^s or s^s row) are left out."""
+    seed-scaled), at the nearest study cell (at most ``match`` away in e and nu) and the
+    nearest dt. Cells the table cannot match (none near, no p^s or s^s row) are left out."""
     out = {}
     if points is None or not len(points):
         return out
     have = points[["e", "nu"]].drop_duplicates().to_numpy(float)
     for e, nu in cells:
         d2 = (have[:, 0] - e) ** 2 + (have[:, 1] - nu) ** 2
+        if d2.min() > match**2:
+            continue
         ce, cnu = have[int(np.argmin(d2))]
         cell = points[np.isclose(points["e"], ce) & np.isclose(points["nu"], cnu)]
         errs = []
@@ -692,7 +694,7 @@ def _cell_order(table: pd.DataFrame) -> list[tuple[float, float]]:
     return [c for c in CELLS if c in have] + sorted(c for c in have if c not in CELLS)
 
 
-def fig_tolerance_replay(table: pd.DataFrame):
+def fig_tolerance_replay(table: pd.DataFrame, advice: pd.DataFrame | None = None):
     """Three panels against one solve's CPU time per step (log-log), one colour per cell,
     one marker per tol: the impulses' relative error (median over the recorded steps, bar
     to the largest), the stress error of p^s (filled) and s^s (open, dashed) with each
@@ -700,12 +702,14 @@ def fig_tolerance_replay(table: pd.DataFrame):
     and the engine's complementarity residual (median, bar to the largest). Errors below
     ``1e-13`` (the exact reference's own accuracy; exact zeros where every cluster is a
     binary collision, solved in closed form) are drawn at ``1e-13``. Right: the legend, the
-    table of the numbers and the advice (largest enough tol per cell)."""
+    table of the numbers and the advice: the largest enough tol per cell, or, with
+    ``advice`` (``speed_advice.csv``, granular.study.speed_vs_error.advice_table), the
+    table of the largest enough dt and tol per regime."""
     import matplotlib.pyplot as plt
 
     from granular.study.figures import col
 
-    fig = plt.figure(figsize=(17, 6.4), constrained_layout=True)
+    fig = plt.figure(figsize=(18, 8.6), constrained_layout=True)
     gs = fig.add_gridspec(1, 4, width_ratios=[1, 1, 1, 1.25])
     cells = _cell_order(table)
     colour = {c: f"C{i % 10}" for i, c in enumerate(cells)}
@@ -776,26 +780,33 @@ def fig_tolerance_replay(table: pd.DataFrame):
                          f"{r['cpu_us_per_step']:.3g}", f"{r['sweeps_mean']:.3g}",
                          f"{r['imp_err_l2_median']:.1e}", f"{r['p_s_err']:.1e}",
                          f"{r['s_s_err']:.1e}", f"{r['comp_median']:.1e}"])  # fmt: skip
+    has_advice = advice is not None and len(advice) > 0
+    # the side column from the top: legend, the numbers, the advice, the notes
+    top = 0.84
     if text:
-        h = min(0.6, 0.028 * (len(text) + 1))
+        h = min(0.5 if has_advice else 0.7, 0.024 * (len(text) + 1))
         t = side.table(cellText=text, colLabels=["e, nu", "tol", "CPU µs", "sweeps", "imp err",
                                                  "p^s err", "s^s err", "compl."],
-                       cellLoc="center", bbox=[0.0, 0.74 - h, 1.0, h])  # fmt: skip
+                       cellLoc="center", bbox=[0.0, top - h, 1.0, h])  # fmt: skip
         t.auto_set_font_size(False)
         t.set_fontsize(7)
+        top -= h + 0.03
+    if has_advice:
+        top = _advice_table(side, advice, top=top)
+        lines = []
+    else:
         lines = ["largest tol whose p^s and s^s errors (and every smaller tol's)",
-                 "are below one default run's statistical error of p^s:"]  # fmt: skip
-        adv = largest_enough_tol(table)
-        for _, r in adv.iterrows():
+                 "are below one default run's statistical error:"]  # fmt: skip
+        for _, r in largest_enough_tol(table).iterrows():
             best = "none" if not np.isfinite(r["tol_enough"]) else f"{r['tol_enough']:g}"
             lines.append(f"  e = {r['e']:g}, nu = {r['nu']:g}: tol = {best}"
                          f"  (one-run error {r['rel_err_one_run']:.2g})")  # fmt: skip
-        if tols and (adv["tol_enough"] == max(tols)).any():
-            lines.append(f"(tol = {max(tols):g} is the largest replayed: larger may be enough)")
-        lines += [f"points at {floor:.0e}: below the exact reference's accuracy (e.g.",
-                  "steps of binary collisions only, solved in closed form)"]  # fmt: skip
-        side.text(0.0, 0.72 - h, "\n".join(lines), fontsize=8, va="top",
-                  transform=side.transAxes)  # fmt: skip
+    if tols and len(table) and (largest_enough_tol(table)["tol_enough"] == max(tols)).any():
+        lines.append(f"tol = {max(tols):g} is the largest replayed: larger may be enough")
+    lines += [f"points at {floor:.0e}: below the exact reference's accuracy (e.g.",
+              "steps of binary collisions only, solved in closed form)"]  # fmt: skip
+    side.text(0.0, top - 0.01, "\n".join(lines), fontsize=8, va="top",
+              transform=side.transAxes)  # fmt: skip
     n = int(table["steps"].max()) if len(table) else 0
     N = int(table["N"].max()) if len(table) else 0
     dt = float(table["dt"].max()) if len(table) else math.nan
@@ -803,6 +814,34 @@ def fig_tolerance_replay(table: pd.DataFrame):
                  f"(N = {N}, dt = {dt:g}), each solved at every tol and exactly",
                  fontsize=10)  # fmt: skip
     return fig
+
+
+def _advice_table(ax, advice: pd.DataFrame, top: float) -> float:
+    """The advice (``speed_advice.csv``) as a heading and a table on ``ax`` from ``top``
+    (axes units) down; returns the height left below it."""
+
+    def _g(r, key, f="g"):
+        v = r.get(key, math.nan)
+        return "none" if not np.isfinite(v) else format(v, f)
+
+    rows = [[str(r["regime"]) if isinstance(r["regime"], str) and r["regime"]
+             else f"{r['e']:g}, {r['nu']:g}", _g(r, "dt_enough"), _g(r, "dt_not_excluded"),
+             _g(r, "tol_enough"), _g(r, "dt_rel_err_p_s", ".2g"),
+             _g(r, "tol_rel_err_p_s", ".2g")] for _, r in advice.iterrows()]  # fmt: skip
+    ax.text(0.0, top, "advice: the largest dt and tol whose bias of p^s and s^s (and every\n"
+            "smaller value's) is below one default run's seed-scaled statistical error\n"
+            "(dt 2σ: the largest dt whose bias is not shown above it at 2 sigma;\n"
+            "err: that relative error of p^s at the dt, at the replay's dt)",
+            fontsize=8, va="top", transform=ax.transAxes)  # fmt: skip
+    top -= 0.105
+    h = 0.04 * (len(rows) + 1)
+    t = ax.table(cellText=rows, colLabels=["regime", "dt", "dt (2σ)", "tol", "err (dt)",
+                                           "err (tol)"],
+                 colWidths=[0.26, 0.14, 0.14, 0.14, 0.16, 0.16],
+                 cellLoc="center", bbox=[0.0, top - h, 1.0, h])  # fmt: skip
+    t.auto_set_font_size(False)
+    t.set_fontsize(8)
+    return top - h - 0.03
 
 
 def make_figure(table, out) -> list:

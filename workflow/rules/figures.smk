@@ -12,6 +12,8 @@ from granular.contracts import XI_FIGURES
 POLAR = nearest_cell(FIGS["polar_cell"]["e"], FIGS["polar_cell"]["nu"])
 POLAR_DIR = cell_dir(*POLAR)
 TABLES = results_path("tables")
+# the soft-contact peer's table (issue 16 item 3), relative to the working directory
+PEER_TABLE = SWEEP.get("peer_table", "benchmarks/data/peer_lammps.csv")
 
 
 _STRESS_OPTIONS = (
@@ -80,10 +82,23 @@ FIGURE_TABLE = {
         "subcategory": "Force network",
     },
     # error of p^s, s^s and z against wall time per unit strain
+    # and the soft-contact peer (config speed_vs_error.peer_table, measured apart by
+    # benchmarks/peer_lammps.py: an input only where the file exists, else its panel says so)
     "speed_vs_error": {
-        "inputs": [f"{TABLES}/speed_vs_error.csv"],
-        "options": f"--speed-vs-error {TABLES}/speed_vs_error.csv",
+        "inputs": [f"{TABLES}/speed_vs_error.csv"]
+        + ([PEER_TABLE] if Path(PEER_TABLE).is_file() else []),
+        "options": f"--speed-vs-error {TABLES}/speed_vs_error.csv --peer {PEER_TABLE}",
         "caption": "speed_vs_error",
+        "subcategory": "Numerics",
+    },
+    # the solver tolerance on recorded steps against an exact solve, the advice beside it
+    # (rules/speed_vs_error.smk)
+    "tolerance_replay": {
+        "inputs": [REPLAY_TABLES["table"], REPLAY_TABLES["advice"]],
+        "options": (
+            f"--tolerance-replay {REPLAY_TABLES['table']} --advice {REPLAY_TABLES['advice']}"
+        ),
+        "caption": "tolerance_replay",
         "subcategory": "Numerics",
     },
     # the converged study (rules/convergence.smk): the collapse at dt -> 0 (the headline)

@@ -123,3 +123,111 @@ rule speed_vs_error_table:
 
 
 # its figure is the row "speed_vs_error" of FIGURE_TABLE (rules/figures.smk)
+
+
+# ---------------------------------------------------------------- tolerance replay ---------
+# Issue 16: the solver tolerance measured on the same problems. A few steps of a run at each
+# sweep cell are recorded and replayed at every tol against an exact solve (granular
+# tolerance-replay; granular.study.tolerance_replay). The replay depends on the engine and
+# the config only; the summary and the advice (largest dt and tol whose bias is below one
+# default run's seed-scaled error, per regime) are redone from its per-step table when the
+# study's errors change (rule tolerance_replay_table, cheap).
+
+REPLAY = {
+    "steps": 8,  # recorded steps per cell: few, the whole rule costs ~2 CPU minutes
+    "every": 250,
+    "transient": 5.0,
+    "dt": 0.001,
+    "n_grains": 500,
+    "tols": [1.0e-2, 1.0e-3, 1.0e-4, 1.0e-5, 1.0e-6, 1.0e-7, 1.0e-8],
+    "batches": 3,
+    "batch_s": 0.01,
+    **SWEEP.get("replay", {}),
+}
+REPLAY_SRC = source_hash("tolerance_replay")
+REPLAY_STEPS = results_path("tolerance_replay/replay_steps.csv")
+REPLAY_TABLES = {
+    "table": results_path("tables/tolerance_replay.csv"),
+    "advice": results_path("tables/speed_advice.csv"),
+}
+
+
+localrules:
+    tolerance_replay_table,
+
+
+rule tolerance_replay:
+    """Record steps of each sweep cell and replay them at every tol against an exact solve."""
+    output:
+        steps=REPLAY_STEPS,
+        meta=REPLAY_STEPS.replace(".csv", ".json"),
+    log:
+        results_path("logs/tolerance_replay.log"),
+    benchmark:
+        results_path("benchmarks/tolerance_replay.tsv")
+    conda:
+        "../envs/granular.yaml"
+    threads: 1
+    resources:
+        runtime=30,
+        mem_mb=sim_mem_mb,
+        cpus_per_task=1,
+    params:
+        cells=" ".join(f"{fmt(c['e'])},{fmt(c['nu'])}" for c in SWEEP["cells"]),
+        tols=" ".join(str(t) for t in REPLAY["tols"]),
+        r=REPLAY,
+        seed=config["seed"],
+        run_tol=SHEAR["tol"],
+        version=VERSION,
+        src=REPLAY_SRC,
+    shell:
+        "NUMBA_NUM_THREADS={threads} granular tolerance-replay --cells {params.cells}"
+        " --tols {params.tols} --steps {params.r[steps]} --every {params.r[every]}"
+        " --transient {params.r[transient]} --dt {params.r[dt]}"
+        " --n-grains {params.r[n_grains]} --seed {params.seed} --run-tol {params.run_tol}"
+        " --batches {params.r[batches]} --batch-s {params.r[batch_s]}"
+        " --out-steps {output.steps} > {log} 2>&1"
+
+
+rule tolerance_replay_table:
+    """results/tables/tolerance_replay.csv (per cell and tol) and speed_advice.csv (per
+    regime: the largest dt and tol whose bias is below one default run's seed-scaled error).
+    """
+    input:
+        steps=REPLAY_STEPS,
+        meta=REPLAY_STEPS.replace(".csv", ".json"),  # the recording runs' own errors
+        points=CONVERGENCE_TABLES["points"],
+        dt_bias=CONVERGENCE_TABLES["dt_bias"],
+    output:
+        table=report(
+            REPLAY_TABLES["table"],
+            caption="../report/tolerance_replay_table.rst",
+            category="Tables",
+        ),
+        table_meta=REPLAY_TABLES["table"].replace(".csv", ".json"),
+        advice=report(
+            REPLAY_TABLES["advice"],
+            caption="../report/speed_advice_table.rst",
+            category="Tables",
+        ),
+        advice_meta=REPLAY_TABLES["advice"].replace(".csv", ".json"),
+    log:
+        results_path("logs/tolerance_replay_table.log"),
+    benchmark:
+        results_path("benchmarks/tolerance_replay_table.tsv")
+    conda:
+        "../envs/granular.yaml"
+    threads: 1
+    resources:
+        runtime=10,
+        mem_mb=2000,
+    params:
+        version=VERSION,
+        src=REPLAY_SRC,
+    shell:
+        "granular tolerance-replay --from-steps {input.steps} --error-table {input.points}"
+        " --dt-bias {input.dt_bias} --out-table {output.table}"
+        " --out-advice {output.advice} > {log} 2>&1"
+
+
+# its figure is the row "tolerance_replay" of FIGURE_TABLE (rules/figures.smk)
