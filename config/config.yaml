@@ -69,6 +69,16 @@ speed_vs_error:        # the solver tolerance at fixed dt (issue 5; dt: see dt_b
   strain: 5.0          # total strain of a sweep run, transient included
   transient: 2.0
   max_iter: null
+  # the soft-contact peer on the speed-vs-error figure (measured apart, LAMMPS is never a
+  # study dependency; a missing file is said on the figure)
+  peer_table: benchmarks/data/peer_lammps.csv
+  replay:              # the solver tol on recorded steps of each cell (~25 CPU s in all)
+    steps: 8           # recorded steps per cell, one every `every` steps after `transient`
+    every: 250
+    transient: 5.0     # strain
+    dt: 0.001
+    n_grains: 500      # the exact reference solve is dense in the contacts
+    tols: [1.0e-2, 1.0e-3, 1.0e-4, 1.0e-5, 1.0e-6, 1.0e-7, 1.0e-8]
 
 figures:
   large_e: [0.92, 0.75, 0.5]

@@ -46,6 +46,14 @@ speed_vs_error:
   strain: 3.0
   transient: 1.0
   max_iter: null
+  replay:              # the tolerance replay, tiny
+    steps: 2
+    every: 10
+    transient: 0.3
+    n_grains: 100
+    tols: [1.0e-2, 1.0e-4, 1.0e-6]
+    batches: 1
+    batch_s: 0.002
 
 figures:
   large_e: [0.92, 0.75, 0.5]

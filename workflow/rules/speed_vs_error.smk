@@ -134,7 +134,7 @@ rule speed_vs_error_table:
 # study's errors change (rule tolerance_replay_table, cheap).
 
 REPLAY = {
-    "steps": 8,  # recorded steps per cell: few, the whole rule costs ~2 CPU minutes
+    "steps": 8,  # recorded steps per cell: few, the whole rule costs ~25 CPU s
     "every": 250,
     "transient": 5.0,
     "dt": 0.001,

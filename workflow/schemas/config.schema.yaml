@@ -181,6 +181,23 @@ properties:
         oneOf:
           - {type: integer, minimum: 1}
           - {type: "null"}
+      peer_table:
+        description: the soft-contact peer's CSV (benchmarks/peer_lammps.py); missing = said on the figure
+        type: string
+        default: benchmarks/data/peer_lammps.csv
+      replay:
+        description: the tolerance replay of issue 16 (granular tolerance-replay; defaults in rules/speed_vs_error.smk)
+        type: object
+        additionalProperties: false
+        properties:
+          steps: {type: integer, minimum: 1}
+          every: {type: integer, minimum: 1}
+          transient: {type: number, minimum: 0}
+          dt: {$ref: "#/definitions/positive"}
+          n_grains: {type: integer, minimum: 10, maximum: 4000}
+          tols: {$ref: "#/definitions/positive_list"}
+          batches: {type: integer, minimum: 1}
+          batch_s: {$ref: "#/definitions/positive"}
   figures:
     type: object
     additionalProperties: false
