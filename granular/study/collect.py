@@ -26,7 +26,6 @@ implementation that reduce uses too; its forms and their column suffixes are
 
 from __future__ import annotations
 
-import json
 import math
 import re
 from pathlib import Path
@@ -45,6 +44,9 @@ from granular.contracts import (
 )
 from granular.errors import UserError
 from granular.observables.network_model import rhs_of_cell
+from granular.study.tables_io import column as _column
+from granular.study.tables_io import float_or_nan as _f
+from granular.study.tables_io import load_json_object
 
 # ---------------------------------------------------------------- the model ----------------
 
@@ -80,16 +82,6 @@ def network_rhs_with_errors(row: dict, estimator: str, method: str = "closed"):
 # ---------------------------------------------------------------- reading -----------------
 
 
-def _f(v) -> float:
-    """A JSON scalar as float (``null`` -> NaN, bool -> 0/1)."""
-    if v is None:
-        return math.nan
-    try:
-        return float(v)
-    except (TypeError, ValueError):
-        return math.nan
-
-
 _PATH_KEYS = re.compile(r"(e|nu|dt|tol)=([-+0-9.eE]+)")
 
 
@@ -115,12 +107,7 @@ def read_observables(path) -> dict:
     path = Path(path)
     if not path.is_file():
         raise UserError(f"observables file {str(path)!r} does not exist")
-    try:
-        data = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise UserError(f"{str(path)!r} is not readable JSON ({type(exc).__name__})") from None
-    if not isinstance(data, dict):
-        raise UserError(f"{str(path)!r} does not hold a JSON object")
+    data = load_json_object(path)
     row = {}
     for k, v in data.items():
         if isinstance(v, (list, dict)):
@@ -205,13 +192,6 @@ def write_csv(df: pd.DataFrame, path) -> None:
 
 
 # ---------------------------------------------------------------- collapse statistics -----
-
-
-def _column(df: pd.DataFrame, name: str) -> np.ndarray:
-    """A column as floats (NaN where not numeric; all NaN when the column is absent)."""
-    if name not in df:
-        return np.full(len(df), math.nan)
-    return pd.to_numeric(df[name], errors="coerce").to_numpy(float)
 
 
 COLLAPSE_STATS_COLUMNS = [

@@ -75,7 +75,6 @@ Tables (``granular collect --runs ... --out-convergence ...``; lists in a CSV ce
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -86,6 +85,8 @@ import pandas as pd
 from granular.contracts import ESTIMATORS, RHS_PARTS
 from granular.errors import UserError
 from granular.study.collect import collapse_table, read_observables
+from granular.study.tables_io import column as _num
+from granular.study.tables_io import load_json_object
 
 # Every observable a figure draws (stress figures, anisotropy, network, collapse with each
 # estimator's closed-form rhs, speed vs error), and z_tau, z of the contacts that lasted
@@ -392,16 +393,6 @@ def z_fixed_time(contacts: dict, n_grains: int, dt: float, tau: float = TAU_LONG
 # ---------------------------------------------------------------- reading runs -------------
 
 
-def _load_json(path: Path) -> dict:
-    try:
-        data = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise UserError(f"{str(path)!r} is not readable JSON ({type(exc).__name__})") from None
-    if not isinstance(data, dict):
-        raise UserError(f"{str(path)!r} does not hold a JSON object")
-    return data
-
-
 def _z_tau(d: Path, row: dict, run: dict) -> tuple[float, float]:
     """:func:`z_fixed_time` of run ``d`` (NaN without contacts.parquet or its ``age``)."""
     path = d / "contacts.parquet"
@@ -433,7 +424,7 @@ def read_runs(dirs) -> pd.DataFrame:
             if not f.is_file():
                 raise UserError(f"run {str(d)!r} has no {f.name}")
         row = read_observables(obs_path)
-        run = _load_json(run_path)
+        run = load_json_object(run_path)
         params = run.get("params", {}) if isinstance(run.get("params"), dict) else {}
         # the cell's nominal (e, nu, dt), as run, to 12 digits: runs of one cell group
         # together whatever nu the packer reached or observables.json rounds to
@@ -492,12 +483,6 @@ def is_equilibrium(runs: pd.DataFrame) -> np.ndarray:
 
 
 # ---------------------------------------------------------------- tables ------------------
-
-
-def _num(df: pd.DataFrame, name: str) -> np.ndarray:
-    if name in df.columns:
-        return pd.to_numeric(df[name], errors="coerce").to_numpy(dtype=float)
-    return np.full(len(df), np.nan)
 
 
 def _mean(x: np.ndarray) -> float:

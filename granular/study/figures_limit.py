@@ -27,8 +27,6 @@ P > 0 at this step and the previous one), a definition that depends on dt.
 
 from __future__ import annotations
 
-import math
-
 import matplotlib.pyplot as plt
 import matplotlib.ticker
 import numpy as np
@@ -38,6 +36,7 @@ from granular.contracts import RHS_PARTS, XI_HEADLINE
 from granular.errors import UserError
 from granular.study.convergence import BIAS_OBSERVABLES, limit_and_finest
 from granular.study.figures import col, e_colours, no_data, read_table, save
+from granular.study.tables_io import largest_enough
 
 LIMIT_FIGURES = ("collapse_limit", "network_limit", "dt_bias")
 _PART_LABEL = {
@@ -263,11 +262,8 @@ def largest_enough_dt(bias: pd.DataFrame) -> pd.DataFrame:
     dt_enough."""
     rows = []
     for (e, nu, key), sub in bias.groupby(["e", "nu", "observable"]):
-        sub = sub.sort_values("dt")
-        ok = sub["enough"].astype(bool).to_numpy()
-        n = len(ok) if ok.all() else int(np.argmin(ok))
-        rows.append({"e": e, "nu": nu, "observable": key,
-                     "dt_enough": sub["dt"].iloc[n - 1] if n else math.nan})  # fmt: skip
+        dt_enough = largest_enough(sub["dt"], sub["enough"].astype(bool))
+        rows.append({"e": e, "nu": nu, "observable": key, "dt_enough": dt_enough})
     return pd.DataFrame(rows, columns=["e", "nu", "observable", "dt_enough"])
 
 

@@ -1,0 +1,64 @@
+"""Small readers shared by the study's table modules (collect, convergence, figures_limit;
+figures and speed_vs_error can switch to them): a JSON scalar as a float, a file holding one
+JSON object, a table column as floats, and the "largest enough" rule of the speed advice.
+
+Each lives here once so that a reader of observables.json or of a study CSV treats a
+missing or non-numeric value the same way everywhere: as NaN.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from granular.errors import UserError
+
+
+def float_or_nan(v) -> float:
+    """A JSON scalar as a float: ``null`` and anything not numeric -> NaN, bool -> 0/1."""
+    if v is None:
+        return math.nan
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        return math.nan
+
+
+def load_json_object(path) -> dict:
+    """The JSON object in file ``path`` (observables.json, run.json).
+
+    Raises :class:`UserError` with one line naming the file if it cannot be read, is not
+    JSON, or holds something other than an object."""
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise UserError(f"{str(path)!r} is not readable JSON ({type(exc).__name__})") from None
+    if not isinstance(data, dict):
+        raise UserError(f"{str(path)!r} does not hold a JSON object")
+    return data
+
+
+def column(df: pd.DataFrame, name: str) -> np.ndarray:
+    """Column ``name`` of ``df`` as a float array, shape (len(df),): NaN where not numeric,
+    all NaN when the table lacks the column."""
+    if name in df.columns:
+        return pd.to_numeric(df[name], errors="coerce").to_numpy(dtype=float)
+    return np.full(len(df), math.nan)
+
+
+def largest_enough(values, enough) -> float:
+    """The largest of ``values`` whose ``enough`` holds together with that of every smaller
+    value (NaN if the smallest already fails, or without values): the coarsest dt (or
+    loosest tol) that is good enough with everything finer good enough too. ``values``,
+    ``enough``: shape (n,)."""
+    v = np.asarray(values, float).ravel()
+    ok = np.asarray(enough, bool).ravel()
+    order = np.argsort(v, kind="stable")
+    v, ok = v[order], ok[order]
+    n = len(ok) if ok.all() else int(np.argmin(ok))
+    return float(v[n - 1]) if n else math.nan
