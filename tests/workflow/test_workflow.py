@@ -79,6 +79,8 @@ speed_vs_error:
   strain: 1.5
   transient: 0.5
   max_iter: null
+  replay: {steps: 2, every: 10, transient: 0.3, n_grains: 100, tols: [1.0e-2, 1.0e-6],
+           batches: 1, batch_s: 0.002}
 figures:
   polar_cell: {e: 0.0, nu: 0.79}
   xi_estimator: corr
@@ -464,6 +466,9 @@ def expected_outputs():
         "results/tables/seed_consistency.csv",
         "results/tables/dt_bias.csv",
         "results/tables/collapse_limit.csv",
+        "results/tables/tolerance_replay.csv",
+        "results/tables/speed_advice.csv",
+        "results/tolerance_replay/replay_steps.csv",
     ]
     for name in FIGURES:
         out += [f"results/figures/{name}.png", f"results/figures/{name}.pdf"]
