@@ -250,14 +250,15 @@ def correlation_from_sums(m, n_shells: int) -> np.ndarray:
 # ----------------------------------------------------------------------------- errors, ell
 
 
-def corr_errors(func, X) -> tuple[np.ndarray, list]:
+def corr_errors(func, X, min_blocks: int = N_BLOCKS) -> tuple[np.ndarray, list]:
     """Value of ``func`` (column means of the per-step sums ``X`` ``(n, k)`` -> 1-D array)
     and one :class:`~granular.observables.stats.BlockResult` per output: the delta method of
     :func:`granular.observables.stats.delta_method_many`, each influence series in contiguous
     time blocks of the automatic length (long compared with its autocorrelation time),
-    capped so that at least :data:`N_BLOCKS` blocks remain (``limited`` when the cap binds
-    or the blocking curve has not levelled off)."""
-    return stats.delta_method_many(func, X, min_blocks=N_BLOCKS)
+    capped so that at least ``min_blocks`` (default :data:`N_BLOCKS`) blocks remain
+    (``limited`` when ten autocorrelation times do not fit that often, or the blocking curve
+    has not levelled off)."""
+    return stats.delta_method_many(func, X, min_blocks=min_blocks)
 
 
 def _ls_ell(c, centres) -> float:
@@ -296,16 +297,16 @@ class EllResult:
     in sampled steps, of the time blocks of ell's error), ``limited`` (True: those blocks
     are not long compared with the correlation time, the error is likely an underestimate),
     ``func`` (mean sums -> ell with the fitted shells and the noise level held fixed; for the
-    delta method of quantities built on it, e.g. the model's rhs).
+    delta method of quantities built on it, e.g. the model's rhs). ``n_blocks``: the fewest
+    time blocks of every error (default :data:`N_BLOCKS`).
     """
 
     def __init__(self, X, edges, n_blocks: int = N_BLOCKS):
-        # n_blocks: kept for the old call signature; the blocks are stats' (>= N_BLOCKS)
         edges = np.asarray(edges, dtype=float)
         nsh = edges.size - 1
         self.centres = shell_centres(edges)
         X = np.asarray(X, dtype=float)
-        self.C, cres = corr_errors(lambda m: correlation_from_sums(m, nsh), X)
+        self.C, cres = corr_errors(lambda m: correlation_from_sums(m, nsh), X, n_blocks)
         self.C_err = np.array([r.err for r in cres], dtype=float)
         fit = np.nonzero(
             (edges[:-1] >= FIT_LOWER_EDGE - 1e-9) & (edges[1:] <= FIT_UPPER_EDGE + 1e-9)
@@ -357,7 +358,7 @@ class EllResult:
                     noise_term = ub * ub / (centres[nxt] - centres[anchor]) * sd
 
         self.func = func
-        v, (res,) = corr_errors(lambda m: [func(m)], X)
+        v, (res,) = corr_errors(lambda m: [func(m)], X, n_blocks)
         self.ell = float(v[0])
         self.ell_err = float(math.hypot(res.err, noise_term)) if math.isfinite(res.err) else res.err
         self.blocks, self.block, self.limited = res.n_blocks, res.block, res.limited

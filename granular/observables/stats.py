@@ -18,7 +18,9 @@ steps are correlated, so the naive ``std / sqrt(n)`` underestimates the error. T
   ``<p_s - p_bc> / <p_bc>`` with the correlated noise of numerator and denominator kept,
   which is what SPEC 4 asks for ("averaged from per-step differences"). The ratio of means is
   used rather than the mean of per-step ratios because ``p_bc`` of one step can be zero in a
-  dilute cell.
+  dilute cell. :func:`delta_method_many` does the same for a vector of functions (one
+  influence series and block length each), optionally with at least ``min_blocks`` blocks
+  (the force correlation's errors: >= 20 blocks, docs/xi.md).
 
 Series are 1-D float arrays of shape ``(n,)``; a set of series is an array ``(n, k)``.
 """
