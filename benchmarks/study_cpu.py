@@ -12,6 +12,10 @@ The rules are grouped into the stages of the study:
 * ``reduce``: every ``granular reduce``;
 * ``collect/figures``: tables, convergence, collapse statistics and figures.
 
+Each stage's CPU is also given per job and as a ratio to the simulation CPU (``simulate`` +
+``sweep``): issue 10 asks for a reduce / simulate ratio under 0.25 (benchmarks/bench_reduce.py
+measures it per run, for a dilute and a dense cell, against another version).
+
 The scheduler's own CPU (Snakemake's process, not its jobs) is not in the benchmark files;
 the README quotes it from ``/proc/<pid>/stat`` of the Snakemake process (utime + stime).
 """
@@ -78,20 +82,31 @@ def main(argv=None) -> int:
     tot = stage_totals(res)
     cpu_all = sum(v["cpu_s"] for v in tot.values())
     sim = tot["simulate"]["cpu_s"] + tot["sweep"]["cpu_s"]
+
+    def per_job(v):
+        return v["cpu_s"] / v["jobs"] if v["jobs"] else 0.0
+
+    def to_sim(v):
+        return f"{v['cpu_s'] / sim:.2f}" if sim else "-"
+
     if a.markdown:
-        print("| stage | jobs | CPU (min) | job wall (min) | share of CPU |")
-        print("| --- | --- | --- | --- | --- |")
+        print("| stage | jobs | CPU (min) | CPU per job (s) | job wall (min) | share of CPU "
+              "| CPU / simulate CPU |")  # fmt: skip
+        print("| --- | --- | --- | --- | --- | --- | --- |")
         for s in ORDER:
             v = tot[s]
             share = v["cpu_s"] / cpu_all if cpu_all else 0.0
             print(
-                f"| {s} | {v['jobs']} | {v['cpu_s'] / 60:.1f} | {v['wall_s'] / 60:.1f} "
-                f"| {100 * share:.0f} % |"
+                f"| {s} | {v['jobs']} | {v['cpu_s'] / 60:.1f} | {per_job(v):.2f} "
+                f"| {v['wall_s'] / 60:.1f} | {100 * share:.0f} % | {to_sim(v)} |"
             )
     else:
         for s in ORDER:
             v = tot[s]
-            print(f"{s:16s} {v['jobs']:5d} jobs  CPU {v['cpu_s'] / 60:7.2f} min")
+            print(
+                f"{s:16s} {v['jobs']:5d} jobs  CPU {v['cpu_s'] / 60:7.2f} min  "
+                f"{per_job(v):6.2f} s/job  / simulate {to_sim(v)}"
+            )
     if sim:
         print(f"reduce CPU / simulation CPU (cells + sweep) = {tot['reduce']['cpu_s'] / sim:.2f}")
     return 0

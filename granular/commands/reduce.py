@@ -94,6 +94,9 @@ def distributions_path(out) -> Path:
 
 
 def main(args) -> int:
+    from granular.numba_start import import_numba
+
+    import_numba()  # before any kernel loads: numba without scipy.linalg (start-up)
     from granular.observables.reduce import reduce_cell  # numba kernels compile on first use only
 
     cell = Path(args.dir)

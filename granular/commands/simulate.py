@@ -85,7 +85,9 @@ def main(args) -> int:
         params = params_from_args(args)
     params.validate()  # before anything is written
     check_range("progress_every", args.progress_every, 0.0, None)
-    import numba
+    from granular.numba_start import import_numba  # without scipy.linalg (start-up)
+
+    numba = import_numba()
 
     if params.threads > numba.config.NUMBA_NUM_THREADS:
         raise UserError(

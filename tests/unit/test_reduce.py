@@ -261,8 +261,8 @@ def test_pf_is_the_histogram_of_every_sampled_force(cells, shear_obs, monkeypatc
 
 
 def test_a_reduce_process_imports_neither_pandas_nor_reads_a_table_twice(cells, tmp_path):
-    """`granular reduce` as a user runs it (a fresh process): pandas is never imported
-    (its import was 0.2-0.4 s of every reduce), and each table is opened and read once."""
+    """`granular reduce` as a user runs it (a fresh process): neither pandas nor scipy.linalg
+    is imported (0.2-0.4 s and 0.15-0.2 s of every reduce), and each table is read once."""
     import subprocess
     import sys
 
@@ -278,7 +278,7 @@ def test_a_reduce_process_imports_neither_pandas_nor_reads_a_table_twice(cells, 
         f"rc = main(['reduce', {str(cells / 'shear')!r}, '--out', "
         f"{str(tmp_path / 'obs.json')!r}])\n"
         "assert rc == 0, rc\n"
-        "print('pandas' in sys.modules, len(reads))\n"
+        "print('pandas' in sys.modules, 'scipy.linalg' in sys.modules, len(reads))\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.split() == ["False", "3"], out.stdout + out.stderr
+    assert out.stdout.split() == ["False", "False", "3"], out.stdout + out.stderr

@@ -1,0 +1,51 @@
+"""Start-up of `granular simulate` and `granular reduce` (issue 10.3): neither process imports
+pandas or scipy.linalg (0.2-0.4 s and 0.15-0.2 s of CPU each), and numba imported through
+granular.numba_start still compiles BLAS calls and leaves scipy.linalg importable."""
+
+import subprocess
+import sys
+
+
+def _python(code: str) -> str:
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr[-3000:]
+    return out.stdout.split()
+
+
+def test_import_numba_skips_scipy_linalg_and_leaves_it_importable():
+    code = (
+        "import sys\n"
+        "from granular.numba_start import import_numba\n"
+        "nb = import_numba()\n"
+        "print('numba.np.arraymath' in sys.modules, 'scipy.linalg' in sys.modules)\n"
+        "import numpy as np\n"
+        "import scipy.linalg\n"
+        "print(scipy.linalg.cython_blas is not None)\n"
+        "f = nb.njit(lambda a, b: np.dot(a, b))\n"  # numba's np.dot needs BLAS: found now
+        "print(f(np.arange(3.0), np.arange(3.0)))\n"
+    )
+    assert _python(code) == ["True", "False", "True", "5.0"]
+
+
+def test_import_numba_with_scipy_linalg_already_imported_changes_nothing():
+    code = (
+        "import sys, scipy.linalg\n"
+        "from granular.numba_start import import_numba\n"
+        "import_numba()\n"
+        "import numba.np.arraymath as am\n"
+        "print(am._HAVE_BLAS, sys.modules['scipy.linalg'] is scipy.linalg)\n"
+    )
+    assert _python(code) == ["True", "True"]
+
+
+def test_a_tiny_simulate_imports_neither_pandas_nor_scipy_linalg(tmp_path):
+    code = (
+        "import sys\n"
+        "from granular.cli import main\n"
+        f"rc = main(['simulate', '--out', {str(tmp_path / 'run')!r}, '--e', '0.5', '--nu', "
+        "'0.5', '--dt', '0.002', '--n-grains', '50', '--strain', '0.02', '--transient', "
+        "'0.01', '--progress-every', '0'])\n"
+        "print(rc, 'pandas' in sys.modules, 'scipy.linalg' in sys.modules)\n"
+    )
+    assert _python(code) == ["0", "False", "False"]
+    assert (tmp_path / "run" / "contacts.parquet").exists()
