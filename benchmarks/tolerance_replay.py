@@ -18,6 +18,10 @@ stops there); the others the block-averaged relative error of p^s of the recordi
 (15 strain with a 5 strain transient: a default run), unless ``--stat-error e,nu=OBS.json``
 names an observables.json to take ``p_s_err / p_s`` from.
 
+The workflow runs the same replay, smaller, as ``granular tolerance-replay`` (rules
+tolerance_replay and tolerance_replay_table in workflow/rules/speed_vs_error.smk), with the
+study's seed-scaled errors; this script is the long version (30 steps per cell).
+
     nice -n 19 python benchmarks/tolerance_replay.py --out-dir results/tolerance_replay
     python benchmarks/tolerance_replay.py --out-dir results/tolerance_replay \
         --plot-only results/tolerance_replay/tolerance_replay.csv
@@ -28,7 +32,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 from pathlib import Path
 
 import pandas as pd
@@ -86,40 +89,24 @@ def main(argv=None) -> int:
         key, path = item.split("=", 1)
         obs = json.loads(Path(path).read_text())
         given[_cell(key)] = (obs["p_s_err"] / obs["p_s"], f"p_s_err/p_s of {path}")
-    rows, errs = [], {}
-    for e, nu in args.cells:
-        t0 = time.time()
-        recs, p_s = tr.record_steps(e, nu, dt=args.dt, n_grains=args.n_grains, seed=args.seed,
-                                    transient=args.transient, k_steps=args.steps,
-                                    every=args.every, tol=args.run_tol)  # fmt: skip
-        own = tr.one_run_error(p_s)
+    try:
+        steps, own_err = tr.replay_cells(args.cells, tols=args.tols, steps=args.steps,
+                                         every=args.every, transient=args.transient,
+                                         dt=args.dt, n_grains=args.n_grains, seed=args.seed,
+                                         run_tol=args.run_tol, batches=args.batches,
+                                         batch_s=args.batch_s, log=sys.stdout)  # fmt: skip
+    except ArithmeticError as exc:  # the replay at the run's tol differs from the run
+        print(exc, file=sys.stderr)
+        return 1
+    steps.to_csv(out_steps, index=False)
+    errs = {}
+    for (e, nu), own in own_err.items():
         if (e, nu) in given:
             errs[(e, nu)] = given[(e, nu)]
         elif nu >= 0.7:
             errs[(e, nu)] = (tr.TARGET_ERROR, "target error of the dense cells (config.yaml)")
         else:
-            errs[(e, nu)] = (own, f"block error of p^s of the recording run ({len(p_s)} steps)")
-        print(f"e={e:g} nu={nu:g}: recorded {len(recs)} steps in {time.time() - t0:.1f} s; "
-              f"recording run's relative error of p^s {own:.3g}", flush=True)  # fmt: skip
-        for s in recs:
-            s["nu"] = nu
-            pb = tr.prepare(s)
-            # the capture is faithful: the run's own tol reproduces the run's own impulses
-            r = pb.replay(s["tol"], max_iter=s["max_iter"])
-            sel = r["P"] > 0
-            if not (sel.sum() == s["own_P"].size and (r["P"][sel] == s["own_P"]).all()):
-                print(f"  step {s['step']}: replay differs from the run", file=sys.stderr)
-                return 1
-            ref = tr.reference_solve(s)
-            rows += tr.measure_step(pb, ref, tols=args.tols, batch_s=args.batch_s,
-                                    batches=args.batches)  # fmt: skip
-            last = rows[-1]
-            print(f"  step {s['step']}: K = {ref['P'].size}, active {last['n_active']}, "
-                  f"cond(W) {ref['cond']:.3g}; tol {last['tol']:g}: impulse error "
-                  f"{last['imp_err_l2']:.2e}, {1e6 * last['cpu_s']:.3g} us",
-                  flush=True)  # fmt: skip
-        steps = pd.DataFrame(rows, columns=tr.STEP_COLUMNS)
-        steps.to_csv(out_steps, index=False)  # after each cell
+            errs[(e, nu)] = (own, "block error of p^s of the recording run")
     table = tr.summarise(steps, errs)
     table.to_csv(out_table, index=False)
     with pd.option_context("display.width", 200, "display.max_columns", 30):
