@@ -50,6 +50,29 @@ error is part of the comparison.
 
     python benchmarks/peer_lammps.py [--strain 13] [--transient 3] [--k 1e7 ...] [--json out.json]
 
+Sweep (issues #12 item 6, #16 item 3), chosen by ``--seeds`` or ``--cells``: for every cell
+``E,NU`` and seed, this engine once at ``--gran-dt`` and LAMMPS at every ``--k`` (>= 3), all
+from that seed's initial state and with the same ``--strain`` / ``--transient``. Each run
+appends one line to ``<workdir>/runs.jsonl``; a rerun with the same workdir skips what is
+there, so a sweep resumes, and more seeds, cells or stiffnesses can be added later. Per
+(cell, engine, k) the seeds are combined by ``granular.study.convergence.combine_seeds``
+(error = max(seed scatter / sqrt(n), block errors of the mean)). Per cell and observable
+(p_s, s_s, T) the LAMMPS seed means are fitted by a weighted straight line in
+``--limit-variable`` and its intercept is the infinite-stiffness limit: ``contact_time``
+(default) is the binary-collision duration t_c ∝ k^-1/2 (``collision_time``), the scaling
+of a collisional overlap v t_c and of the fraction of time a grain spends in contact;
+``inv_k`` is 1/k, the scaling of a static overlap p/k. Both fits and their chi2/dof are kept
+in the JSON; the limit's error is the fit's, times max(1, sqrt(chi2/dof)). ``--csv`` writes
+one row per (cell, engine, k, observable) with ``dev_from_limit`` = value / limit - 1 and its
+error (delta method, with the covariance of a fitted point and the intercept). e = 0 does
+not run in LAMMPS (coeff_restitution takes log e: the damping is NaN and the first step
+gives non-numeric coordinates), so the near-jamming cell uses e = 1e-6 (zeta = 0.975).
+
+    python benchmarks/peer_lammps.py --cells 0.5,0.3 0.5,0.7 1e-6,0.79 --seeds 0 1 2 \
+        --k 1e4 1e5 1e6 --strain 20 --transient 5 --gran-dt 5e-4 --check-every 0.5 \
+        --dense-checks 0 --workdir W --csv benchmarks/data/peer_lammps.csv \
+        --json benchmarks/data/peer_lammps.json
+
 Needs the optional packages ``lammps`` and ``mpich`` (``pip install lammps mpich``); without
 them it prints why and exits 0. The PyPI ``lammps`` wheel links ``libmpi.so.12`` without a
 search path to where the ``mpich`` wheel puts it (``<sys.prefix>/lib``); this script preloads
@@ -366,25 +389,35 @@ def seed_mean(values, errs) -> dict:
             "err_blocks": m.err_blocks, "n": m.n}  # fmt: skip
 
 
-def linear_limit(x, y, s) -> dict:
-    """Weighted straight-line fit y = a + b x (errors ``s``), the value at x = 0.
+def linear_limit(x, y, s, deg: int = 1) -> dict:
+    """Weighted least-squares polynomial y = a + b x (+ c x^2 for ``deg`` = 2), errors ``s``;
+    a is the value at x = 0.
 
-    Returns a, b, their errors, chi2/dof, the weights w_i of a = sum w_i y_i (for the
+    Returns a, b (c), their errors, chi2/dof, the weights w_i of a = sum w_i y_i (for the
     covariance of a with one point: cov(y_i, a) = w_i s_i^2), and ``a_err_scaled`` = a_err x
-    max(1, sqrt(chi2/dof)) (the PDG scale factor, used as the limit's error)."""
+    max(1, sqrt(chi2/dof)) (the PDG scale factor, used as the limit's error). Fewer than
+    deg + 1 points: every number NaN."""
     x, y, s = (np.asarray(v, float) for v in (x, y, s))
-    A = np.stack([np.ones_like(x), x], axis=1) / s[:, None]
+    n = len(x)
+    if n < deg + 1:
+        nan = math.nan
+        keys = ("a", "a_err", "b", "b_err", "chi2", "chi2_dof", "a_err_scaled", "scale")
+        return {**dict.fromkeys(keys, nan), "dof": n - deg - 1, "w": [nan] * n, "deg": deg}
+    A = np.stack([x**j for j in range(deg + 1)], axis=1) / s[:, None]
     cov = np.linalg.inv(A.T @ A)
     coef = cov @ (A.T @ (y / s))
-    chi2 = float(np.sum(((y - coef[0] - coef[1] * x) / s) ** 2))
-    dof = len(x) - 2
+    chi2 = float(np.sum(((y - (A * s[:, None]) @ coef) / s) ** 2))
+    dof = n - deg - 1
     w = (cov @ (A.T / s[None, :]))[0]  # a = sum_i w_i y_i
     chi2_dof = chi2 / dof if dof > 0 else math.nan
     scale = max(1.0, math.sqrt(chi2_dof)) if dof > 0 else 1.0
-    return {"a": float(coef[0]), "a_err": float(math.sqrt(cov[0, 0])), "b": float(coef[1]),
-            "b_err": float(math.sqrt(cov[1, 1])), "chi2": chi2, "dof": dof,
-            "chi2_dof": chi2_dof, "a_err_scaled": float(math.sqrt(cov[0, 0]) * scale),
-            "scale": scale, "w": w.tolist()}  # fmt: skip
+    out = {"a": float(coef[0]), "a_err": float(math.sqrt(cov[0, 0])), "b": float(coef[1]),
+           "b_err": float(math.sqrt(cov[1, 1])), "chi2": chi2, "dof": dof,
+           "chi2_dof": chi2_dof, "a_err_scaled": float(math.sqrt(cov[0, 0]) * scale),
+           "scale": scale, "w": w.tolist(), "deg": deg}  # fmt: skip
+    if deg == 2:
+        out["c"], out["c_err"] = float(coef[2]), float(math.sqrt(cov[2, 2]))
+    return out
 
 
 def parse_cell(text: str) -> tuple[float, float]:
@@ -401,7 +434,12 @@ def parse_cell(text: str) -> tuple[float, float]:
 
 
 OBSERVABLES = ("p_s", "s_s", "T")
-X_VARIABLES = {"contact_time": lambda r: r["contact_time"], "inv_k": lambda r: 1.0 / r["k"]}
+# the fits to infinite stiffness: abscissa of a seed mean, polynomial degree
+X_VARIABLES = {
+    "contact_time": (lambda m: m["contact_time"], 1),
+    "inv_k": (lambda m: 1.0 / m["k"], 1),
+    "contact_time_quadratic": (lambda m: m["contact_time"], 2),
+}
 
 
 def run_sweep(lammps_mod, args) -> dict:
@@ -428,9 +466,10 @@ def run_sweep(lammps_mod, args) -> dict:
             a = argparse.Namespace(**{**vars(args), "e": e, "nu": nu, "seed": seed})
             tag = f"e{e:g}_nu{nu:g}_s{seed}"
             st = None
-            for engine, k_n in [("granular", None)] + [("lammps", k) for k in args.k]:
+            checks = [(f"granular_dt{dt:g}", None) for dt in args.gran_dt_check]
+            for engine, k_n in [("granular", None)] + checks + [("lammps", k) for k in args.k]:
                 key = (e, nu, seed, engine, k_n)
-                if key in done:
+                if key in done or args.aggregate_only:
                     continue
                 sub = work / tag / (engine if k_n is None else f"lammps_k{k_n:g}")
                 if sub.exists():
@@ -438,8 +477,13 @@ def run_sweep(lammps_mod, args) -> dict:
 
                     shutil.rmtree(sub)
                 sub.mkdir(parents=True)
-                if engine == "granular":
-                    g = run_granular(a, sub)
+                if engine.startswith("granular"):
+                    dt = (
+                        args.gran_dt
+                        if engine == "granular"
+                        else float(engine[len("granular_dt") :])
+                    )
+                    g = run_granular(a, sub, dt)
                     r = {k: g.get(k) for k in ("wall_s", "max_overlap", "dt")}
                     for o in OBSERVABLES:
                         r[o], r[o + "_err"] = g[o], g.get(o + "_err", math.nan)
@@ -490,7 +534,8 @@ def aggregate(runs: list[dict], args) -> dict:
     for e, nu in cells:
         cr = [r for r in runs if (r["e"], r["nu"]) == (e, nu)]
         ks = sorted({r["k"] for r in cr if r["engine"] == "lammps"})
-        groups = [("granular", None)] + [("lammps", k) for k in ks]
+        checks = sorted({r["engine"] for r in cr if r["engine"].startswith("granular_dt")})
+        groups = [("granular", None)] + [(c, None) for c in checks] + [("lammps", k) for k in ks]
         means = {}
         for eng, k in groups:
             g = [r for r in cr if r["engine"] == eng and r["k"] == k]
@@ -510,16 +555,17 @@ def aggregate(runs: list[dict], args) -> dict:
         kfit = [k for k in ks if k >= args.fit_k_min]
         for o in OBSERVABLES:
             lim = {}
-            for name, fx in X_VARIABLES.items():
+            for name, (fx, deg) in X_VARIABLES.items():
                 pts = [means[("lammps", k)] for k in kfit]
-                xs = [fx({"contact_time": m["contact_time"], "k": m["k"]}) for m in pts]
-                lim[name] = linear_limit(xs, [m[o]["value"] for m in pts],
-                                         [m[o]["err"] for m in pts])  # fmt: skip
+                lim[name] = linear_limit([fx(m) for m in pts], [m[o]["value"] for m in pts],
+                                         [m[o]["err"] for m in pts], deg)  # fmt: skip
             cell["limit"][o] = lim
             best = lim[args.limit_variable]
             a, sa = best["a"], best["a_err_scaled"]
             wk = dict(zip(kfit, best["w"], strict=True))
             for (eng, k), m in means.items():
+                if eng not in ("granular", "lammps"):  # dt checks: in the JSON only
+                    continue
                 y, sy = m[o]["value"], m[o]["err"]
                 # a point of the fit: its error scaled like the fit's (var(y - a) >= 0)
                 sy_fit = best["scale"] * sy if k in wk else sy
@@ -538,6 +584,23 @@ def aggregate(runs: list[dict], args) -> dict:
                          "wall_s_per_strain": math.nan, "observable": o, "value": a,
                          "err": sa, "dev_from_limit": 0.0,
                          "dev_from_limit_err": 0.0})  # fmt: skip
+        # this engine's dt -> 0 from --gran-dt and the finest check (first order in dt)
+        fine = [c for c in checks if ("granular", None) in means and (c, None) in means]
+        if fine:
+            c = min(fine, key=lambda c: float(c[len("granular_dt") :]))
+            d0, d1 = args.gran_dt, float(c[len("granular_dt") :])
+            m0, m1 = means[("granular", None)], means[(c, None)]
+            cell["granular_dt_limit"] = {"dt": [d0, d1]}
+            for o in OBSERVABLES:
+                x0, x1 = m0[o]["value"], m1[o]["value"]
+                s0, s1 = m0[o]["err"], m1[o]["err"]
+                v = (d0 * x1 - d1 * x0) / (d0 - d1)
+                sv = math.hypot(d0 * s1, d1 * s0) / abs(d0 - d1)
+                lim = cell["limit"][o][args.limit_variable]
+                a, sa = lim["a"], lim["a_err_scaled"]
+                cell["granular_dt_limit"][o] = {
+                    "value": v, "err": sv, "dev_from_limit": v / a - 1.0,
+                    "dev_from_limit_err": math.hypot(sv / a, v * sa / a**2)}  # fmt: skip
         out["cells"].append(cell)
     out["rows"] = rows
     return out
@@ -644,10 +707,14 @@ def main(argv=None):
                     help="abscissa of the line extrapolated to infinite stiffness")  # fmt: skip
     sw.add_argument("--fit-k-min", type=float, default=0.0,
                     help="stiffnesses below this are left out of the fit")  # fmt: skip
+    sw.add_argument("--aggregate-only", action="store_true",
+                    help="run nothing: aggregate the runs already in --workdir")  # fmt: skip
     sw.add_argument("--keep-series", action="store_true",
                     help="keep LAMMPS' series files (large) in the workdir")  # fmt: skip
     args = ap.parse_args(argv)
     sweep = args.cells is not None or args.seeds is not None
+    if args.aggregate_only and (not sweep or args.workdir is None):
+        raise SystemExit("peer_lammps: --aggregate-only needs --workdir and --seeds or --cells")
     if sweep:
         for c in args.cells or []:
             parse_cell(c)
