@@ -20,7 +20,7 @@ from granular.errors import EXIT_SIGNAL, EXIT_USER, UserError
 # name -> (module, one-line help)
 COMMANDS = {
     "simulate": ("granular.commands.simulate", "run one Contact Dynamics cell and export tables"),
-    "reduce": ("granular.commands.reduce", "reduce one cell's tables to observables.json"),
+    "reduce": ("granular.commands.reduce", "reduce cells' tables to observables.json"),
     "collect": ("granular.commands.collect", "collect observables of many cells into tables"),
     "plot": ("granular.commands.plot", "draw one of the study's figures"),
     "export": ("granular.commands.export", "export a cell's tables for other programs"),

@@ -1,12 +1,15 @@
-"""Reduce one cell's tables to observables.json (every key defined in docs/observables.md).
+"""Reduce a cell's tables to observables.json (every key defined in docs/observables.md).
 
-granular reduce DIR [--equilibrium EQDIR] [--out FILE]
+granular reduce DIR [DIR ...] [--equilibrium EQDIR] [--out FILE]
 
 Reads DIR/run.json and DIR/{series,contacts,grains}.parquet and writes every observable with
 its standard error (key + "_err") to FILE (default DIR/observables.json), NaN as null.
 Histograms for the figures (C(theta), F_bc(theta), P(f), C(r)) go next to it, in
 FILE with the suffix ".distributions.json". For a sheared cell, EQDIR is the reduced elastic
-equilibrium run at the same nu (reduce it first): it gives chi(nu) and xi_el.
+equilibrium run at the same nu (reduce it first): it gives chi(nu) and xi_el. Several DIRs
+(e.g. the dt of one cell, all at the nu of EQDIR) are reduced one after the other in one
+process, each to its own DIR/observables.json (no --out), which spares the start-up of one
+process per run (about 0.7 s of CPU); the outputs equal those of one call per DIR.
 """
 
 from __future__ import annotations
@@ -24,7 +27,12 @@ from granular.errors import UserError
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("dir", metavar="DIR", help="cell directory written by granular simulate")
+    parser.add_argument(
+        "dir",
+        metavar="DIR",
+        nargs="+",
+        help="cell directory written by granular simulate (several: each to DIR/observables.json)",
+    )
     parser.add_argument(
         "--equilibrium",
         metavar="EQDIR",
@@ -99,10 +107,28 @@ def main(args) -> int:
     import_numba()  # before any kernel loads: numba without scipy.linalg (start-up)
     from granular.observables.reduce import reduce_cell  # numba kernels compile on first use only
 
-    cell = Path(args.dir)
+    dirs = [Path(d) for d in args.dir]
+    if args.out and len(dirs) > 1:
+        raise UserError(
+            f"--out applies to one DIR, not {len(dirs)}; without it each DIR is reduced to "
+            "DIR/observables.json"
+        )
+    outs = [_checked_out(d, args.out) for d in dirs]  # every DIR before any work
+    for cell, out in zip(dirs, outs, strict=True):
+        obs, dists = reduce_cell(cell, args.equilibrium)
+        write_json_files({distributions_path(out): dists, out: obs})
+        # the warnings observables.json records, one line each on stderr too
+        where = f" {cell}" if len(dirs) > 1 else ""
+        for w in filter(None, str(obs.get("warnings") or "").split("; ")):
+            print(f"granular reduce:{where} warning: {w}", file=sys.stderr)
+    return 0
+
+
+def _checked_out(cell: Path, out_arg) -> Path:
+    """The output file of cell directory ``cell``, checked before any work is done."""
     if not cell.is_dir():
         raise UserError(f"cell directory {str(cell)!r} does not exist")
-    out = Path(args.out) if args.out else cell / "observables.json"
+    out = Path(out_arg) if out_arg else cell / "observables.json"
     if out.is_dir():
         raise UserError(
             f"--out {str(out)!r} is a directory; valid: a file path such as "
@@ -112,9 +138,4 @@ def main(args) -> int:
         raise UserError(f"the directory of --out {str(out)!r} does not exist")
     if not os.access(out.parent, os.W_OK):  # before the work (also: a read-only filesystem)
         raise UserError(f"cannot write {str(out)!r} (its directory is read-only)")
-    obs, dists = reduce_cell(args.dir, args.equilibrium)
-    write_json_files({distributions_path(out): dists, out: obs})
-    # the warnings observables.json records, one line each on stderr too
-    for w in filter(None, str(obs.get("warnings") or "").split("; ")):
-        print(f"granular reduce: warning: {w}", file=sys.stderr)
-    return 0
+    return out

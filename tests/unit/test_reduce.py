@@ -282,3 +282,48 @@ def test_a_reduce_process_imports_neither_pandas_nor_reads_a_table_twice(cells, 
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["False", "False", "3"], out.stdout + out.stderr
+
+
+def _granular(*argv):
+    import subprocess
+    import sys
+
+    code = "import sys; from granular.cli import main; sys.exit(main())"
+    return subprocess.run([sys.executable, "-c", code, *argv], capture_output=True, text=True)
+
+
+def test_several_dirs_in_one_process_equal_one_call_per_dir(cells, tmp_path):
+    """`granular reduce A B --equilibrium EQ` writes A/observables.json and B/... (and their
+    distributions), byte for byte what `granular reduce A --equilibrium EQ` and the same for
+    B write."""
+    import shutil
+
+    eq = tmp_path / "eq"
+    shutil.copytree(cells / "eq", eq, ignore=shutil.ignore_patterns("observables*"))
+    assert _granular("reduce", str(eq)).returncode == 0
+    one, many = tmp_path / "one", tmp_path / "many"
+    for base in (one, many):
+        for name in ("a", "b"):
+            shutil.copytree(cells / "shear", base / name, ignore=shutil.ignore_patterns("obs*"))
+    for name in ("a", "b"):
+        r = _granular("reduce", str(one / name), "--equilibrium", str(eq))
+        assert r.returncode == 0, r.stderr
+    r = _granular("reduce", str(many / "a"), str(many / "b"), "--equilibrium", str(eq))
+    assert r.returncode == 0, r.stderr
+    for name in ("a", "b"):
+        for f in ("observables.json", "observables.distributions.json"):
+            assert (many / name / f).read_bytes() == (one / name / f).read_bytes(), (name, f)
+
+
+def test_several_dirs_bad_input_is_one_line_and_writes_nothing(cells, tmp_path):
+    import shutil
+
+    a = tmp_path / "a"
+    shutil.copytree(cells / "shear", a, ignore=shutil.ignore_patterns("observables*"))
+    r = _granular("reduce", str(a), str(a), "--out", str(tmp_path / "o.json"))
+    assert r.returncode == 2 and "--out applies to one DIR, not 2" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+    # a missing second DIR is found before the first is reduced: nothing written
+    r = _granular("reduce", str(a), str(tmp_path / "missing"))
+    assert r.returncode == 2 and "missing" in r.stderr and "Traceback" not in r.stderr
+    assert not (a / "observables.json").exists() and not list(tmp_path.rglob("*.tmp"))
