@@ -707,7 +707,7 @@ def fig_tolerance_replay(table: pd.DataFrame, advice: pd.DataFrame | None = None
     table of the largest enough dt and tol per regime."""
     import matplotlib.pyplot as plt
 
-    from granular.study.figures import col
+    from granular.study.figures import _readable_log_axis, col
 
     fig = plt.figure(figsize=(18, 8.6), constrained_layout=True)
     gs = fig.add_gridspec(1, 4, width_ratios=[1, 1, 1, 1.25])
@@ -763,6 +763,7 @@ def fig_tolerance_replay(table: pd.DataFrame, advice: pd.DataFrame | None = None
     lo = min(ax.get_ylim()[0] for ax in (ax1, ax2, ax3))
     for ax in (ax1, ax2, ax3):
         ax.set_ylim(bottom=max(lo, floor / 3))
+        _readable_log_axis(ax.xaxis)  # plain numbers where the times span under a decade
 
     side = fig.add_subplot(gs[0, 3])
     side.axis("off")
