@@ -73,7 +73,8 @@ def add_arguments(parser) -> None:
         default=[],
         metavar="RUN",
         help="run directories (run.json + observables.json) of every (e, nu, dt, seed): "
-        "the dt -> 0 limit and the seed statistics (see granular.study.convergence)",
+        "the dt -> 0 limit and the seed statistics (see granular.study.convergence); "
+        "elastic equilibrium runs among them give chi and chi_virial at dt -> 0 (rows e = 1)",
     )
     parser.add_argument("--out-convergence", metavar="CSV", help="dt -> 0 limit per observable")
     parser.add_argument("--out-convergence-points", metavar="CSV", help="per (cell, dt) points")
