@@ -765,6 +765,14 @@ def write_convergence_tables(args) -> None:
     if len(big):
         print("block errors scaled by the seeds' scatter: "
               + ", ".join(f"{k} x{v:.2f}" for k, v in big.head(8).items()))  # fmt: skip
+    lim, err = conv["extrapolated"].to_numpy(float), conv["extrapolated_err"].to_numpy(float)
+    bare = conv[np.isfinite(lim) & ~np.isfinite(err)]
+    left = pts[~pts["in_fit"].astype(bool) & np.isfinite(pts["value"].to_numpy(float))]
+    print(f"{len(left)} (e, nu, dt) points left out of their fit (no valid error); "
+          f"{len(bare)} of {int(np.isfinite(lim).sum())} limits without an error"
+          + (" (" + ", ".join(f"{k} {v}" for k, v in
+                               bare["observable"].value_counts().head(6).items()) + ")"
+             if len(bare) else ""))  # fmt: skip
     bad = first_order_rejected(conv)
     fitted = int(np.sum([len(split_list(x)) >= 3 for x in conv["dt_values"]]))
     print(
