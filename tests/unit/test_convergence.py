@@ -468,6 +468,34 @@ def test_limit_figures_are_drawn(tmp_path, limit_tables, name):
     assert all(p.stat().st_size > 1000 for p in paths)
 
 
+def test_network_limit_draws_and_counts_limits_without_an_error():
+    """Issue 12: a z_tau limit without an error is drawn (a cross), not hidden, and the
+    panel's title counts it and the cell with a single dt (no limit at all)."""
+    import matplotlib.pyplot as plt
+
+    from granular.study.figures_limit import fig_network_limit
+
+    rows = []
+    for nu in (0.7, 0.75, 0.8):
+        for dt in DT:
+            # z: exact lines with errors; z_tau: at nu = 0.75 only one dt has a valid error
+            # (limit without an error), at nu = 0.8 a value at one dt only (no limit)
+            rows.append({"e": 0.0, "nu": nu, "dt": dt, "seed": 0, "z": 1.5 - 10 * dt,
+                         "z_err": 0.01,
+                         "z_tau": 1.2 + 50 * dt if (nu < 0.8 or dt == DT[0]) else math.nan,
+                         "z_tau_err": 0.0 if (nu == 0.75 and dt != DT[-1]) else 0.02})  # fmt: skip
+    conv, pts = cv.convergence_tables(pd.DataFrame(rows), ["z", "z_tau"])
+    zt = conv[conv.observable == "z_tau"].set_index("nu")
+    assert math.isfinite(zt.loc[0.75, "extrapolated"]) and math.isnan(
+        zt.loc[0.75, "extrapolated_err"]
+    )
+    assert math.isnan(zt.loc[0.8, "extrapolated"])
+    fig = fig_network_limit(conv, pts)
+    title = fig.axes[0].get_title()
+    plt.close(fig)
+    assert "z_tau: 1 limits without an error (x), 1 cells with < 2 dt (no limit)" in title
+
+
 def test_limit_figures_survive_empty_tables(tmp_path):
     from granular.study.figures_limit import make_limit_figure
 
