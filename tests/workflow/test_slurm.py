@@ -158,6 +158,7 @@ def test_tiny_study_on_slurm_equals_local(cluster, tmp_path):
         "reduce_seed": 2,
         "reduce_equilibrium": 2,
         "reduce_sweep": 3,
+        "tolerance_replay": 1,  # issue 16: the replay of recorded steps (its table is local)
     }, counts  # collect, the sweep table and the figures are local rules
     assert all(j["state"] == "COMPLETED" for j in jobs), jobs
     # tiny config: 100 grains -> mem 4000 + 1 MB; cheap cells -> the 10 min floor; 1 thread
