@@ -171,6 +171,8 @@ def _check(args) -> list[tuple[float, float]]:
     if len({str(Path(p).resolve()) for p in outs}) < len(outs):
         raise UserError("--out-steps, --out-table and --out-advice must be different files")
     for p in outs:
+        if Path(p).is_dir():
+            raise UserError(f"output {p!r} is a directory")
         if not p.endswith(".csv"):
             raise UserError(f"output {p!r} must end in .csv (its metadata goes to .json)")
         d = Path(p).resolve().parent
@@ -259,14 +261,17 @@ def main(args) -> int:
     meta["cpu_s"] = time.process_time() - c0
     meta["wall_s"] = time.time() - t0
     meta["own_error"] = [[e, nu, v if math.isfinite(v) else None] for (e, nu), v in own.items()]
-    if args.out_steps and not args.from_steps:
-        tr.write_table(steps, args.out_steps, meta, float_format="%.17g")
-    if args.out_steps and args.from_steps and Path(args.out_steps) != Path(args.from_steps):
-        tr.write_table(steps, args.out_steps, meta, float_format="%.17g")
+    out = []
+    if args.out_steps and Path(args.out_steps) != Path(args.from_steps or ""):
+        out.append((steps, args.out_steps, meta, "%.17g"))
     if args.out_table:
-        tr.write_table(table, args.out_table, meta)
+        out.append((table, args.out_table, meta, "%.10g"))
     if advice is not None:
-        tr.write_table(advice, args.out_advice, meta)
+        out.append((advice, args.out_advice, meta, "%.10g"))
+    try:
+        tr.write_tables(out)
+    except OSError as exc:
+        raise UserError(f"cannot write {exc.filename!r}: {exc.strerror}") from None
     show = ["e", "nu", "tol", "steps", "cpu_us_per_step", "p_s_err", "s_s_err",
             "rel_err_one_run", "enough"]  # fmt: skip
     print(table[show].to_string(index=False))

@@ -660,26 +660,37 @@ def own_errors(own: dict, scale_p: float = 1.0, scale_s: float = 1.0) -> dict:
 
 
 def write_table(df: pd.DataFrame, path, meta: dict, float_format="%.10g") -> list[Path]:
-    """Write ``df`` as CSV (``float_format``, NaN empty) and ``meta`` as ``<stem>.json`` beside it,
-    each through a temporary file renamed into place, the CSV last; on failure neither
-    temporary file is left. Returns the written paths."""
+    """Write ``df`` as CSV (``float_format``, NaN empty) and ``meta`` as ``<stem>.json``
+    beside it (:func:`write_tables` of one table). Returns the written paths."""
+    return write_tables([(df, path, meta, float_format)])
+
+
+def write_tables(tables) -> list[Path]:
+    """Write every ``(df, path, meta, float_format)`` of ``tables``: the CSV and the
+    ``<stem>.json`` of ``meta`` beside it. All or none: every file goes to a temporary file
+    first, then all are renamed into place (each JSON before its CSV); on a failure before
+    the renames no temporary file is left and nothing is replaced. Raises OSError."""
     import json
     import os
 
-    path = Path(path)
-    side = path.with_suffix(".json")
-    tmps = [path.with_name(f".{path.name}.{os.getpid()}.tmp"),
-            side.with_name(f".{side.name}.{os.getpid()}.tmp")]  # fmt: skip
+    tmps, done = [], []
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        df.to_csv(tmps[0], index=False, float_format=float_format)
-        tmps[1].write_text(json.dumps(meta, indent=1, default=str) + "\n")
-        os.replace(tmps[1], side)
-        os.replace(tmps[0], path)
+        for df, path, meta, fmt in tables:
+            path = Path(path)
+            side = path.with_suffix(".json")
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tj = side.with_name(f".{side.name}.{os.getpid()}.tmp")
+            tc = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+            tmps += [(tj, side), (tc, path)]
+            tj.write_text(json.dumps(meta, indent=1, default=str) + "\n")
+            df.to_csv(tc, index=False, float_format=fmt)
+        for tmp, final in tmps:
+            os.replace(tmp, final)
+            done.append(final)
     finally:
-        for t in tmps:
-            t.unlink(missing_ok=True)
-    return [path, side]
+        for tmp, _ in tmps:
+            tmp.unlink(missing_ok=True)
+    return done
 
 
 # ---------------------------------------------------------------- figure ------------------
