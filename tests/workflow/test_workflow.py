@@ -122,7 +122,8 @@ def test_default_target_is_the_study(tmp_path):
     r = snakemake(wd, "-n", "-j2")
     assert r.returncode == 0, r.stderr + r.stdout
     out = r.stdout + r.stderr
-    for rule in ("simulate", "equilibrate", "reduce", "collect", "figure", "default"):
+    # reduce_cell_<k>: the cells of one dt ladder, all dt of a cell in one job (issue 10.4)
+    for rule in ("simulate", "equilibrate", "reduce_cell_0", "collect", "figure", "default"):
         assert f"\n{rule} " in out or f"\n{rule}  " in out, rule
     # 6 e x 14 nu x 3 dt sheared cells, 2 further seeds at the finest dt of the 7 dense nu
     # (0.7 ... 0.8), an equilibrium run per nu, the N series (N = 1000 and 4000 at four
