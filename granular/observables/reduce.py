@@ -438,6 +438,25 @@ def _check_stress(sampled, series, warnings):
 # ----------------------------------------------------------------------------- estimators
 
 
+def _memo(func):
+    """``func(m)``, computed once per distinct ``m`` (keyed on its bytes).
+
+    The delta method evaluates a function of the means at the means and at two perturbed
+    means per column; the keys of one group (the four fabric fits, the network ratios, the
+    rhs of one estimator) are functions of the same sums, so they visit the same points:
+    memoised, each point is computed once for the whole group, with the same numbers.
+    """
+    cache: dict = {}
+
+    def f(m):
+        key = np.asarray(m, dtype=float).tobytes()
+        if key not in cache:
+            cache[key] = func(m)
+        return cache[key]
+
+    return f
+
+
 def _put(obs, key, value_err):
     v, e = value_err
     obs[key] = float(v)
@@ -475,8 +494,9 @@ MIN_CONTRIBUTING_STEPS = 20
 
 def _network_estimates(sampled, obs):
     X = sampled["network"]
+    net = _memo(network.network_observables)
     for key, den in _NETWORK_DENOMINATOR.items():
-        v, e = stats.delta_method(lambda m, key=key: network.network_observables(m)[key], X)
+        v, e = stats.delta_method(lambda m, key=key: net(m)[key], X)
         contributing = np.count_nonzero(X[:, network.NETWORK_STAT_NAMES.index(den)] > 0)
         if contributing < MIN_CONTRIBUTING_STEPS:
             e = math.nan
@@ -496,12 +516,9 @@ def _fabric_estimates(sampled, obs, dists):
     for k, key in enumerate(names):
         _put(obs, key, stats.delta_method(lambda m, k=k: fabric.anisotropies_from_sums(m)[k], X))
     H = sampled["hist"]
+    fits = _memo(lambda m: fabric.fits_from_sums(m, N_THETA_BINS))
     for k, key in enumerate(names):
-        _put(
-            obs,
-            key + "_fit",
-            stats.delta_method(lambda m, k=k: fabric.fits_from_sums(m, N_THETA_BINS)[k], H),
-        )
+        _put(obs, key + "_fit", stats.delta_method(lambda m, k=k: fits(m)[k], H))
     edges = sampled["theta_edges"]
     hc, hf = H[:, :N_THETA_BINS].sum(axis=0), H[:, N_THETA_BINS:].sum(axis=0)
     _, _, c_hist = fabric.fit_contact_histogram(edges, hc)
@@ -625,8 +642,11 @@ def _rhs_estimates(sampled, obs):
             ratio = 1.0 + ell(m[nf + nn + nc :])
         return a, net, ratio - 1.0
 
+    # every rhs key of one estimator visits the same points (_memo)
+    memo = {x: _memo(lambda m, x=x: inputs(m, x)) for x in ESTIMATORS}
+
     def rhs(m, which, xi_name, method, cw=False):
-        a, net, L = inputs(m, xi_name)
+        a, net, L = memo[xi_name](m)
         if cw:  # contact-weighted constraint form: r = min(<S_c>, 1), q = <S'_c>
             z = net["z"]
             phi, psi = net["Phi_cw"], net["Psi_cw"]
