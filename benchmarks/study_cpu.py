@@ -55,10 +55,31 @@ def read_benchmark(path: Path) -> tuple[float, float]:
     return wall, cpu
 
 
+def stale(f: Path) -> bool:
+    """Whether benchmark file ``f`` is a leftover of an older layout of its rule's jobs: a
+    per-run file ``.../e=E/nu=NU/dt=DT.tsv`` next to a per-cell ``.../e=E/nu=NU.tsv`` (since
+    issue 10.4 one reduce job reduces all dt of a cell) that is newer than it, or the other
+    way round. Snakemake never deletes such files, and counting both would count the
+    reductions of a cell twice."""
+    cell = f.parent.parent / (f.parent.name + ".tsv")  # f per run: its cell's file
+    if cell.is_file() and cell.stat().st_mtime > f.stat().st_mtime:
+        return True
+    runs = f.parent / f.name.removesuffix(".tsv")  # f per cell: its runs' files
+    if runs.is_dir():
+        newest = max((r.stat().st_mtime for r in runs.glob("*.tsv")), default=0.0)
+        return newest > f.stat().st_mtime
+    return False
+
+
 def stage_totals(results: Path) -> dict[str, dict[str, float]]:
-    """``{stage: {"jobs", "wall_s", "cpu_s"}}`` over ``results/benchmarks/**.tsv``."""
+    """``{stage: {"jobs", "wall_s", "cpu_s"}}`` over ``results/benchmarks/**.tsv`` (less the
+    :func:`stale` files, reported on stderr)."""
     out = {s: {"jobs": 0, "wall_s": 0.0, "cpu_s": 0.0} for s in ORDER}
+    n_stale = 0
     for f in sorted((results / "benchmarks").rglob("*.tsv")):
+        if stale(f):
+            n_stale += 1
+            continue
         rule = f.relative_to(results / "benchmarks").parts[0]
         if rule.endswith(".tsv"):
             rule = rule[: -len(".tsv")]
@@ -67,6 +88,9 @@ def stage_totals(results: Path) -> dict[str, dict[str, float]]:
         out[stage]["jobs"] += 1
         out[stage]["wall_s"] += wall
         out[stage]["cpu_s"] += cpu
+    if n_stale:
+        print(f"study_cpu: {n_stale} stale benchmark files (an older job layout) left out",
+              file=sys.stderr)  # fmt: skip
     return out
 
 
