@@ -37,7 +37,9 @@ import numpy as np
 
 from granular.observables import stats
 
-K_MAX_RHO = 10.5  # largest reduced distance of any shell (shells 1..10; docs/xi.md)
+# largest reduced distance of any shell: shells 1..6, one beyond the fit window (rho < 5.5),
+# so that the pair sums visit only what ell reads (10.5 before issue 10; docs/xi.md)
+K_MAX_RHO = 6.5
 N_BLOCKS = stats.MIN_BLOCKS  # fewest contiguous time blocks of every corr error
 FIT_LOWER_EDGE = 1.5  # fitted shells lie entirely beyond the contact shell [0.5, 1.5)
 FIT_UPPER_EDGE = 5.5  # ... and entirely below rho = 5.5: a window fixed in rho (docs/xi.md)
