@@ -485,11 +485,8 @@ _NETWORK_DENOMINATOR = {
     "z": "n_deg1", "Phi": "n_kept", "Psi": "n_kept", "cos_x_mean": "n_kept",
     "Phi_cw": "n_long", "Psi_cw": "n_long", "constraint_cw": "n_long",
 }  # fmt: skip
-# a ratio whose denominator is nonzero at fewer sampled steps has no error estimate: its
-# influence series vanishes identically when one step holds all the events (the ratio of that
-# step then equals the mean ratio), so the block error would read 0 (seen: Phi_err = 5e-10
-# at e = 0.92, nu = 0.7, where long-lived pairs of contacts are rare); NaN instead
-MIN_CONTRIBUTING_STEPS = 20
+# a ratio without an error estimate (too few steps hold its events, or its influence series
+# vanishes identically) gets a NaN error, not 0: stats.estimated_error
 
 
 def _network_estimates(sampled, obs):
@@ -498,9 +495,7 @@ def _network_estimates(sampled, obs):
     for key, den in _NETWORK_DENOMINATOR.items():
         v, e = stats.delta_method(lambda m, key=key: net(m)[key], X)
         contributing = np.count_nonzero(X[:, network.NETWORK_STAT_NAMES.index(den)] > 0)
-        if contributing < MIN_CONTRIBUTING_STEPS:
-            e = math.nan
-        _put(obs, key, (v, e))
+        _put(obs, key, (v, stats.estimated_error(v, e, contributing)))
     obs["deflection_dropped_fraction"] = network.network_observables(X.mean(axis=0))[
         "deflection_dropped"
     ]

@@ -36,6 +36,14 @@ WINDOW_C = 6.0  # Sokal window constant
 BLOCK_TAU_FACTOR = 10.0  # block length in units of tau_int
 MIN_BLOCKS = 20  # fewest blocks an error is computed from before it is flagged as limited
 CURVE_MIN_BLOCKS = 10  # fewest blocks of a blocking-curve point that may set the block length
+# An error estimate needs the events to be spread over time: a ratio whose denominator is
+# nonzero at fewer sampled steps has none (one step holding all the events makes its
+# influence series vanish identically; seen: Phi_err = 5e-10 at e = 0.92, nu = 0.7).
+MIN_CONTRIBUTING_STEPS = 20
+# A standard error at or below this fraction of |value| is round-off on an influence series
+# that vanishes identically (e.g. z = 1 at every step: only isolated pairs), not an
+# estimate; a block error of a run of at most ~1e6 samples is never known to be this small.
+ERR_ROUNDOFF = 1e-9
 
 
 @dataclass(frozen=True)
@@ -309,3 +317,14 @@ def ratio_of_means(num, den) -> tuple[float, float]:
     r = mn / md
     y = (num - r * den) / md  # influence series of the ratio
     return float(r), block_average(y).err
+
+
+def estimated_error(value: float, err: float, contributing_steps: int | None = None) -> float:
+    """``err`` where it is an estimate, else NaN: fewer than :data:`MIN_CONTRIBUTING_STEPS`
+    sampled steps contribute to the estimator (``contributing_steps``, if given), or
+    ``err <= ERR_ROUNDOFF |value|`` (zero by construction, not by measurement)."""
+    if contributing_steps is not None and contributing_steps < MIN_CONTRIBUTING_STEPS:
+        return math.nan
+    if not err > ERR_ROUNDOFF * abs(value):
+        return math.nan
+    return float(err)

@@ -84,6 +84,7 @@ import pandas as pd
 
 from granular.contracts import ESTIMATORS, RHS_PARTS
 from granular.errors import UserError
+from granular.observables import stats
 from granular.study.collect import collapse_table, read_observables
 from granular.study.tables_io import column as _num
 from granular.study.tables_io import load_json_object
@@ -132,10 +133,8 @@ COLLAPSE_STAT_COLUMNS = [
 P_GT2 = math.erfc(2.0 / math.sqrt(2.0))  # P(|N(0,1)| > 2) = 0.0455
 P_GT3 = math.erfc(3.0 / math.sqrt(2.0))  # P(|N(0,1)| > 3) = 0.0027
 FIRST_ORDER_REJECT_P = 0.01  # chi^2 p-value below which the first-order fit is rejected
-# a standard error at or below this fraction of |value| is round-off on an influence series
-# that vanishes identically (:func:`valid_errors`), not an estimate; a block error of a run
-# of at most ~1e6 samples is never known to be this small
-ERR_ROUNDOFF = 1e-9
+# a standard error at or below this fraction of |value| is no estimate (valid_errors)
+ERR_ROUNDOFF = stats.ERR_ROUNDOFF
 
 
 # ---------------------------------------------------------------- fits --------------------
@@ -366,11 +365,10 @@ def z_fixed_time(contacts: dict, n_grains: int, dt: float, tau: float = TAU_LONG
     step, as contacts.parquet holds them); the sampled steps are those with a contact.
     Returns ``(z, z_err)``; z NaN when no step has such a contact. z_err is NaN (no
     estimate, not 0) where the block error is zero by construction: fewer than
-    :data:`granular.observables.reduce.MIN_CONTRIBUTING_STEPS` steps hold a long-lived
+    :data:`granular.observables.stats.MIN_CONTRIBUTING_STEPS` steps hold a long-lived
     contact (the reduction's rule for its network ratios), or every such step has the same
     z (z = 1: only isolated pairs lasted tau), when the influence series vanishes."""
-    from granular.observables import network, stats
-    from granular.observables.reduce import MIN_CONTRIBUTING_STEPS
+    from granular.observables import network
 
     step = np.asarray(contacts["step"], np.int64)
     if step.size == 0:
@@ -385,9 +383,9 @@ def z_fixed_time(contacts: dict, n_grains: int, dt: float, tau: float = TAU_LONG
     deg, n1 = X[:, names.index("deg_sum")], X[:, names.index("n_deg1")]
     has = n1 > 0
     per_step = deg[has] / n1[has]
-    if has.sum() < MIN_CONTRIBUTING_STEPS or np.ptp(per_step) <= ERR_ROUNDOFF * abs(z):
-        err = math.nan
-    return z, err
+    if np.ptp(per_step) <= ERR_ROUNDOFF * abs(z):
+        err = 0.0  # the same z at every step: the influence series vanishes identically
+    return z, stats.estimated_error(z, err, int(has.sum()))
 
 
 # ---------------------------------------------------------------- reading runs -------------

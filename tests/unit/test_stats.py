@@ -147,3 +147,19 @@ def test_min_blocks_caps_the_block_length_and_flags_it():
     r = stats.block_average(x, min_blocks=20)
     assert r.n_blocks >= 20 and r.block == 20 and r.limited
     assert stats.block_average(x).n_blocks < 20  # without the cap: fewer, longer blocks
+
+
+def test_a_ratio_that_is_the_same_at_every_step_has_no_error_estimate():
+    """z = 1 at every sampled step (only isolated pairs): the delta method's influence series
+    vanishes identically and its block error is round-off, which is no estimate (NaN); a
+    ratio that fluctuates keeps its error; too few contributing steps give NaN too."""
+    rng = np.random.default_rng(10)
+    n1 = rng.integers(1, 9, size=200).astype(float)
+    const = np.column_stack([n1, n1])  # numerator = denominator at every step
+    v, e = stats.delta_method(lambda m: m[0] / m[1], const)
+    assert v == 1.0 and e < stats.ERR_ROUNDOFF  # round-off, not a measurement
+    assert math.isnan(stats.estimated_error(v, e, 200))
+    noisy = np.column_stack([n1 + rng.integers(0, 3, size=200), n1])
+    v, e = stats.delta_method(lambda m: m[0] / m[1], noisy)
+    assert stats.estimated_error(v, e, 200) == e > 0
+    assert math.isnan(stats.estimated_error(v, e, stats.MIN_CONTRIBUTING_STEPS - 1))
