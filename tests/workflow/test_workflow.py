@@ -553,5 +553,5 @@ def test_tiny_study_end_to_end(tmp_path):
     r3 = snakemake(wd, "--configfile", "tiny.yaml", "--report", "report.html")
     assert r3.returncode == 0, (r3.stdout + r3.stderr)[-3000:]
     assert (wd / "report.html").stat().st_size > 10_000
+    # its time is reported, not asserted: the machines are shared (benchmarks/ measures speed)
     print(f"tiny study: {elapsed:.0f} s")
-    assert elapsed < 180, f"the tiny study took {elapsed:.0f} s"
