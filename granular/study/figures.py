@@ -956,7 +956,7 @@ def fig_speed_vs_error(sve, peer=(None, None)):
 
     def _err(r, k):
         v, ve = r[f"err_{k}"], r[f"err_{k}_err"]
-        if bool(r["is_reference"]):
+        if bool(r.get("is_reference", False)):  # older tables lack the column
             return "ref"
         return "-" if not np.isfinite(v) else f"{v:.2g} ± {ve:.1g}"
 
