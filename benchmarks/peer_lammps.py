@@ -266,6 +266,10 @@ def run_lammps(lammps_mod, args, k_n: float, st: dict, workdir: Path) -> dict:
     series = workdir / "lammps_series.txt"
     write_data(data, st, gd)
 
+    # limit_damping: the contact force is never tensile (the dashpot cannot pull)
+    limit = " limit_damping" if getattr(args, "limit_damping", False) else ""
+    contact = (f"hooke {k_n!r} {args.e!r} damping coeff_restitution "
+               f"tangential linear_nohistory 0 0{limit}")  # fmt: skip
     lmp = lammps_mod.lammps(cmdargs=["-log", str(workdir / "log.lammps"), "-screen", "none",
                                      "-nocite"])  # fmt: skip
     cmds = f"""
@@ -279,7 +283,7 @@ read_data {data}
 variable mi atom 4.0*radius*radius
 set group all mass v_mi
 pair_style granular
-pair_coeff * * hooke {k_n!r} {args.e!r} damping coeff_restitution tangential linear_nohistory 0 0
+pair_coeff * * {contact}
 neighbor {args.skin!r} bin
 neigh_modify delay 0 every 1 check yes
 timestep {dt!r}
@@ -709,6 +713,8 @@ def main(argv=None):
                     help="stiffnesses below this are left out of the fit")  # fmt: skip
     sw.add_argument("--aggregate-only", action="store_true",
                     help="run nothing: aggregate the runs already in --workdir")  # fmt: skip
+    ap.add_argument("--limit-damping", action="store_true",
+                    help="LAMMPS: no tensile contact force (limit_damping)")  # fmt: skip
     sw.add_argument("--keep-series", action="store_true",
                     help="keep LAMMPS' series files (large) in the workdir")  # fmt: skip
     args = ap.parse_args(argv)
