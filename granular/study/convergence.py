@@ -383,7 +383,7 @@ def z_fixed_time(contacts: dict, n_grains: int, dt: float, tau: float = TAU_LONG
     deg, n1 = X[:, names.index("deg_sum")], X[:, names.index("n_deg1")]
     has = n1 > 0
     per_step = deg[has] / n1[has]
-    if np.ptp(per_step) <= ERR_ROUNDOFF * abs(z):
+    if per_step.size and np.ptp(per_step) <= ERR_ROUNDOFF * abs(z):
         err = 0.0  # the same z at every step: the influence series vanishes identically
     return z, stats.estimated_error(z, err, int(has.sum()))
 
