@@ -6,9 +6,9 @@ Every rule of the workflow writes ``<results_dir>/benchmarks/<rule>/...tsv`` (Sn
 columns: ``s`` wall seconds, ``cpu_time`` user + system CPU seconds of the job's processes).
 The rules are grouped into the stages of the study:
 
-* ``simulate``: the cells, their extra seeds and the elastic equilibrium runs (and the
-  N series' runs, when on);
-* ``sweep``: the speed-vs-error tolerance sweep's runs;
+* ``simulate``: the cells, their extra seeds and the elastic equilibrium runs (those at
+  several dt and the N series' runs too, when on);
+* ``sweep``: the speed-vs-error tolerance sweep's runs and the tolerance replay;
 * ``reduce``: every ``granular reduce``;
 * ``collect/figures``: tables, convergence, collapse statistics and figures.
 
@@ -33,15 +33,21 @@ STAGES = {
     "equilibrate": "simulate",
     "size_simulate": "simulate",
     "size_equilibrate": "simulate",
+    "equilibrate_dt": "simulate",
     "simulate_sweep": "sweep",
+    "tolerance_replay": "sweep",
     "reduce": "reduce",
     "reduce_seed": "reduce",
     "reduce_equilibrium": "reduce",
     "reduce_sweep": "reduce",
     "size_reduce": "reduce",
     "size_reduce_equilibrium": "reduce",
+    "reduce_equilibrium_dt": "reduce",
 }
 ORDER = ("simulate", "sweep", "reduce", "collect/figures")
+# the rules of the last stage (any other rule is counted there too, with a note on stderr)
+COLLECT_RULES = {"collect", "collapse_stats", "convergence", "figures", "size_table",
+                 "speed_vs_error", "tolerance_replay_table"}  # fmt: skip
 
 
 def read_benchmark(path: Path) -> tuple[float, float]:
@@ -76,6 +82,7 @@ def stage_totals(results: Path) -> dict[str, dict[str, float]]:
     :func:`stale` files, reported on stderr)."""
     out = {s: {"jobs": 0, "wall_s": 0.0, "cpu_s": 0.0} for s in ORDER}
     n_stale = 0
+    unknown: set[str] = set()
     for f in sorted((results / "benchmarks").rglob("*.tsv")):
         if stale(f):
             n_stale += 1
@@ -84,10 +91,15 @@ def stage_totals(results: Path) -> dict[str, dict[str, float]]:
         if rule.endswith(".tsv"):
             rule = rule[: -len(".tsv")]
         stage = STAGES.get(rule, "collect/figures")
+        if rule not in STAGES and rule not in COLLECT_RULES:
+            unknown.add(rule)
         wall, cpu = read_benchmark(f)
         out[stage]["jobs"] += 1
         out[stage]["wall_s"] += wall
         out[stage]["cpu_s"] += cpu
+    if unknown:  # a new rule: say where it was counted, so that the table stays honest
+        print(f"study_cpu: rules not in STAGES counted as collect/figures: "
+              f"{', '.join(sorted(unknown))}", file=sys.stderr)  # fmt: skip
     if n_stale:
         print(f"study_cpu: {n_stale} stale benchmark files (an older job layout) left out",
               file=sys.stderr)  # fmt: skip
