@@ -36,6 +36,7 @@ from pathlib import Path
 
 import pandas as pd
 
+from granular.study import figures_replay
 from granular.study import tolerance_replay as tr
 
 
@@ -82,7 +83,7 @@ def main(argv=None) -> int:
         if p is not None:
             p.parent.mkdir(parents=True, exist_ok=True)
     if args.plot_only:
-        print(" ".join(map(str, tr.make_figure(args.plot_only, out_fig))))
+        print(" ".join(map(str, figures_replay.make_figure(args.plot_only, out_fig))))
         return 0
     given = {}
     for item in args.stat_error:
@@ -113,7 +114,7 @@ def main(argv=None) -> int:
         print(table.drop(columns=["err_source"]).to_string(index=False))
         print(tr.largest_enough_tol(table).to_string(index=False))
     if out_fig is not None:
-        print(" ".join(map(str, tr.make_figure(table, out_fig))))
+        print(" ".join(map(str, figures_replay.make_figure(table, out_fig))))
     return 0
 
 

@@ -14,18 +14,27 @@ output, is unchanged (the kernels come from numba's cache, or compile to the sam
 
 from __future__ import annotations
 
+import os
 import sys
+
+#: set (to anything) to import numba plainly, should a numba release make the probe's
+#: absence matter
+OPT_OUT = "GRANULAR_PLAIN_NUMBA_IMPORT"
 
 
 def import_numba():
     """``numba``, with its numpy support loaded without importing ``scipy.linalg``.
 
-    Nothing is marked when ``scipy.linalg`` is already imported (no gain) or when
-    ``numba.np.arraymath`` is; if the marked import fails (another numba version that needs
-    BLAS at import), it is retried unmarked.
+    Nothing is marked when ``scipy.linalg`` is already imported (no gain), when
+    ``numba.np.arraymath`` is, or when the environment holds :data:`OPT_OUT`; if the marked
+    import fails (another numba version that needs BLAS at import), it is retried unmarked.
     """
     import numba
 
+    if OPT_OUT in os.environ:
+        import numba.np.arraymath  # noqa: F401
+
+        return numba
     if "numba.np.arraymath" in sys.modules or "scipy.linalg" in sys.modules:
         return numba
     sys.modules["scipy.linalg"] = None  # an import of it raises ImportError meanwhile

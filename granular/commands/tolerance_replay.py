@@ -232,7 +232,10 @@ def main(args) -> int:
         if side.is_file():
             import json
 
-            own = {tuple(c[:2]): c[2] for c in json.loads(side.read_text()).get("own_error", [])}
+            own = {  # written as null where NaN (strict JSON)
+                tuple(c[:2]): math.nan if c[2] is None else float(c[2])
+                for c in json.loads(side.read_text()).get("own_error", [])
+            }
         cells = [tuple(c) for c in steps[["e", "nu"]].drop_duplicates().to_numpy(float)]
     else:
         import numba

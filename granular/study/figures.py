@@ -1052,7 +1052,7 @@ def make_figure(
     elif name == "xi_vs_n":
         fig = fig_xi_vs_n(read_table(size, "N-series"))
     elif name == "tolerance_replay":
-        from granular.study.tolerance_replay import fig_tolerance_replay
+        from granular.study.figures_replay import fig_tolerance_replay
 
         adv = read_table(advice, "speed-advice") if advice else None
         fig = fig_tolerance_replay(read_table(tolerance_replay, "tolerance-replay"), adv)

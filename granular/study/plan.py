@@ -149,15 +149,25 @@ class Plan:
 
     @property
     def equilibrium_dt_runs(self) -> list[tuple[str, str]]:
-        """(nu, dt) of the elastic runs at several time steps (config ``equilibrium_dt``,
-        issue 12; none unless enabled): every nu of the grid at every dt, under
-        ``results/equilibrium_dt/nu={nu}/dt={dt}/``. Their length and other settings are
-        ``equilibrium``'s."""
+        """(nu, dt) of the elastic runs at several time steps to be simulated (config
+        ``equilibrium_dt``, issue 12; none unless enabled): every nu of the grid at every
+        dt other than ``equilibrium.dt``, under ``results/equilibrium_dt/nu={nu}/dt={dt}/``.
+        Their length and other settings are ``equilibrium``'s."""
+        main = fmt(self.equil["dt"])
+        return [
+            (nu, dt) for nu in self.nu_values for dt in self.equilibrium_dt_values if dt != main
+        ]
+
+    @property
+    def equilibrium_dt_values(self) -> list[str]:
+        """Time steps of the elastic series (config ``equilibrium_dt``; none unless enabled),
+        smallest first. The one equal to ``equilibrium.dt`` is not run again: the
+        equilibrium runs (``results/equilibrium/nu={nu}/``, same settings) are that dt's
+        points (:attr:`equilibrium_dt_runs` leaves it out)."""
         spec = self.config.get("equilibrium_dt") or {}
         if not spec.get("enabled"):
             return []
-        dts = sorted({fmt(dt) for dt in spec.get("dt") or []}, key=float)
-        return [(nu, dt) for nu in self.nu_values for dt in dts]
+        return sorted({fmt(dt) for dt in spec.get("dt") or []}, key=float)
 
     # ------------------------------------------------------------ cost model
 

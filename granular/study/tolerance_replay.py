@@ -77,8 +77,8 @@ error_scale``: max(1, sqrt of the pooled Birge ratio of the multi-seed groups), 
 the block error where the seeds found the block errors too small). The cell nearest each
 replayed cell and the dt nearest the replay's dt are taken, relative to |value|. Without
 that table (``granular tolerance-replay`` without ``--error-table``) the recording run's
-own block error of p^s is used for both, with the seed scale of a points table if given
-(``--error-scale``), else 1; ``err_source`` says which.
+own block error of p^s is used for both, times the seed scale (``error_scale``) of an
+``--error-table`` where one is given, else 1; ``err_source`` says which.
 
 **The command** (``granular tolerance-replay``, :func:`replay_cells`): records and replays
 the cells, writes the per-step table and the summary table (CSV, atomically) and, beside
@@ -115,8 +115,6 @@ from granular.sim.solver import complementarity as engine_complementarity
 TOLS = (1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8)
 #: dilute, dense, near jamming: (e, nu), the cells of the speed-vs-error study
 CELLS = ((0.5, 0.3), (0.5, 0.7), (0.0, 0.79))
-#: the dense cells' target relative error of p^s and s^s in the default study (config.yaml)
-TARGET_ERROR = 0.02
 #: sweep cap of the replays: large, so that tol alone decides where a solve stops
 REPLAY_MAX_ITER = 200_000
 
@@ -213,6 +211,8 @@ def one_run_error(p_s: np.ndarray) -> float:
     from granular.observables.stats import block_average
 
     r = block_average(np.asarray(p_s, dtype=float))
+    if not (math.isfinite(r.mean) and r.mean != 0.0):
+        return math.nan  # no stress to be relative to (e.g. a recording without contacts)
     return float(r.err / abs(r.mean))
 
 
@@ -383,6 +383,8 @@ def _exact_lcp(W, q):
     complementarity fails at the end."""
     from scipy.optimize import lsq_linear
 
+    if q.size == 0:  # no pair within the gap margin: nothing to solve
+        return np.zeros(0)
     B = np.linalg.cholesky(W).T  # W = B^T B
     c = np.linalg.solve(B.T, q)  # B^T c = q
     A = lsq_linear(B, -c, bounds=(0, np.inf), method="bvls", tol=1e-14).x > 0
@@ -454,7 +456,7 @@ def reference_solve(snap: dict, gmax: float | None = None, vref: float | None = 
         if np.all(g[out] + dt * unp >= 0.0):
             return {"i": a_i, "j": a_j, "nx": a_nx, "ny": a_ny, "dist": dist[sel], "P": P,
                     "W": W, "q": q, "mu": 1.0 / (1.0 / m[a_i] + 1.0 / m[a_j]),
-                    "gmax": gmax, "cond": float(np.linalg.cond(W))}  # fmt: skip
+                    "gmax": gmax, "cond": float(np.linalg.cond(W)) if K else 1.0}  # fmt: skip
         gmax *= 2.0
     raise ArithmeticError(f"no gap margin up to {gmax:g} d closes the reference problem")
 
@@ -500,8 +502,10 @@ def measure_step(problem: Problem, ref: dict, tols=TOLS, timing=True, **time_kw)
         P = on_reference(ref, r["i"], r["j"], r["P"])
         p_s, s_s = step_stress(r["nx"], r["ny"], r["dist"], r["P"], dt, V)
         w = ref["W"] @ P + ref["q"]
-        comp_ref = float(np.abs(np.minimum(P / ref["mu"], w)).max() / problem.vref)
-        ok = Pr.max() > 0  # a step without contacts has no relative impulse error
+        comp_ref = (
+            float(np.abs(np.minimum(P / ref["mu"], w)).max() / problem.vref) if P.size else 0.0
+        )
+        ok = Pr.size > 0 and Pr.max() > 0  # a step without contacts: no relative impulse error
         rows.append({
             "e": float(s["e"]), "nu": float(s.get("nu", math.nan)), "dt": dt,
             "N": int(np.asarray(s["d"]).size), "step": int(s["step"]), "tol": float(tol),
@@ -555,6 +559,12 @@ def summarise(steps: pd.DataFrame, rel_err_one_run: dict | None = None) -> pd.Da
                            and s_err < err_s),
         })  # fmt: skip
     return pd.DataFrame(rows, columns=TABLE_COLUMNS)
+
+
+def _cell_order(table: pd.DataFrame) -> list[tuple[float, float]]:
+    """The table's cells: those of :data:`CELLS` first (dilute, dense, jamming), then others."""
+    have = list(table.groupby(["e", "nu"]).groups) if len(table) else []
+    return [c for c in CELLS if c in have] + sorted(c for c in have if c not in CELLS)
 
 
 def largest_enough_tol(table: pd.DataFrame) -> pd.DataFrame:
@@ -691,176 +701,3 @@ def write_tables(tables) -> list[Path]:
         for tmp, _ in tmps:
             tmp.unlink(missing_ok=True)
     return done
-
-
-# ---------------------------------------------------------------- figure ------------------
-
-_CELL_NAME = {(0.5, 0.3): "dilute", (0.5, 0.7): "dense", (0.0, 0.79): "near jamming"}
-_MARKERS = "osD^vph*<>"
-
-
-def _cell_order(table: pd.DataFrame) -> list[tuple[float, float]]:
-    """The table's cells: those of :data:`CELLS` first (dilute, dense, jamming), then others."""
-    have = list(table.groupby(["e", "nu"]).groups) if len(table) else []
-    return [c for c in CELLS if c in have] + sorted(c for c in have if c not in CELLS)
-
-
-def fig_tolerance_replay(table: pd.DataFrame, advice: pd.DataFrame | None = None):
-    """Three panels against one solve's CPU time per step (log-log), one colour per cell,
-    one marker per tol: the impulses' relative error (median over the recorded steps, bar
-    to the largest), the stress error of p^s (filled) and s^s (open, dashed) with each
-    cell's one-run statistical error of p^s (dotted segment: below it, that tol is enough),
-    and the engine's complementarity residual (median, bar to the largest). Errors below
-    ``1e-13`` (the exact reference's own accuracy; exact zeros where every cluster is a
-    binary collision, solved in closed form) are drawn at ``1e-13``. Right: the legend, the
-    table of the numbers and the advice: the largest enough tol per cell, or, with
-    ``advice`` (``speed_advice.csv``, granular.study.speed_vs_error.advice_table), the
-    table of the largest enough dt and tol per regime."""
-    import matplotlib.pyplot as plt
-
-    from granular.study.figures import _readable_log_axis, col
-
-    fig = plt.figure(figsize=(18, 8.6), constrained_layout=True)
-    gs = fig.add_gridspec(1, 4, width_ratios=[1, 1, 1, 1.25])
-    cells = _cell_order(table)
-    colour = {c: f"C{i % 10}" for i, c in enumerate(cells)}
-    tols = sorted({t for t in col(table, "tol") if np.isfinite(t)}, reverse=True)
-    markers = dict(zip(tols, _MARKERS, strict=False))
-    floor = 1e-13
-
-    def _rows(cell):
-        e, nu = cell
-        return table[(table["e"] == e) & (table["nu"] == nu)].sort_values("tol", ascending=False)
-
-    def _panel(ax, ykey, yhi=None, ls="-", fill=True):
-        for cell in cells:
-            g = _rows(cell)
-            x = col(g, "cpu_us_per_step")
-            y = np.maximum(np.nan_to_num(col(g, ykey), nan=floor), floor)
-            hi = None if yhi is None else np.maximum(np.nan_to_num(col(g, yhi), nan=floor), floor)
-            c = colour[cell]
-            ax.plot(x, y, color=c, ls=ls, lw=1.0)
-            for k, t in enumerate(col(g, "tol")):
-                yerr = None if hi is None else [[0.0], [max(hi[k] - y[k], 0.0)]]
-                ax.errorbar([x[k]], [y[k]], yerr=yerr, color=c, marker=markers.get(t, "o"),
-                            ms=6, ls="none", mfc=c if fill else "white", capsize=2,
-                            lw=0.7)  # fmt: skip
-        ax.set_xscale("log")
-        ax.set_yscale("log")
-        ax.set_xlabel(r"CPU time of one step's solve  [$\mu$s]")
-        ax.grid(True, which="major", lw=0.3, alpha=0.5)
-
-    ax1 = fig.add_subplot(gs[0, 0])
-    _panel(ax1, "imp_err_l2_median", yhi="imp_err_l2_max")
-    ax1.set_ylabel(r"impulse error $|P - P_{ref}|_2\, /\, |P_{ref}|_2$  [-]")
-    ax1.set_title("impulses (median over steps, bar: largest)", fontsize=9)
-    ax2 = fig.add_subplot(gs[0, 1])
-    _panel(ax2, "p_s_err")
-    _panel(ax2, "s_s_err", ls="--", fill=False)
-    for cell in cells:
-        g = _rows(cell)
-        err, x = col(g, "rel_err_one_run"), col(g, "cpu_us_per_step")
-        if np.isfinite(err).any() and np.isfinite(x).any():
-            ax2.hlines(np.nanmax(err), np.nanmin(x) / 1.6, np.nanmax(x) * 1.6,
-                       color=colour[cell], ls=":", lw=1.6)  # fmt: skip
-    ax2.set_ylabel(r"stress error $\langle|p_k - p_{k,ref}|\rangle_k\, /\, "
-                   r"\langle p_{k,ref}\rangle_k$  [-]")  # fmt: skip
-    ax2.set_title(r"static stress: $p^s$ (filled), $s^s$ (open, dashed);"
-                  "\ndotted: one default run's statistical error of $p^s$", fontsize=9)  # fmt: skip
-    ax3 = fig.add_subplot(gs[0, 2])
-    _panel(ax3, "comp_median", yhi="comp_max")
-    ax3.set_ylabel(r"complementarity residual $|\min(P/\mu,\, w)|_\infty\, /\, v_{ref}$  [-]")
-    ax3.set_title("true complementarity residual (median, bar: largest)", fontsize=9)
-    lo = min(ax.get_ylim()[0] for ax in (ax1, ax2, ax3))
-    for ax in (ax1, ax2, ax3):
-        ax.set_ylim(bottom=max(lo, floor / 3))
-        _readable_log_axis(ax.xaxis)  # plain numbers where the times span under a decade
-
-    side = fig.add_subplot(gs[0, 3])
-    side.axis("off")
-    handles = [plt.Line2D([], [], color=colour[c], lw=3,
-                          label=f"{_CELL_NAME.get(c, '')} e = {c[0]:g}, nu = {c[1]:g}")
-               for c in cells]  # fmt: skip
-    handles += [plt.Line2D([], [], color="k", marker=m, ls="none", label=f"tol = {t:g}")
-                for t, m in markers.items()]  # fmt: skip
-    side.legend(handles=handles, loc="upper left", fontsize=8, frameon=False, ncol=2,
-                bbox_to_anchor=(0.0, 1.0))  # fmt: skip
-    text = []
-    for cell in cells:
-        for _, r in _rows(cell).iterrows():
-            text.append([f"{r['e']:g}, {r['nu']:g}", f"{r['tol']:.0e}",
-                         f"{r['cpu_us_per_step']:.3g}", f"{r['sweeps_mean']:.3g}",
-                         f"{r['imp_err_l2_median']:.1e}", f"{r['p_s_err']:.1e}",
-                         f"{r['s_s_err']:.1e}", f"{r['comp_median']:.1e}"])  # fmt: skip
-    has_advice = advice is not None and len(advice) > 0
-    # the side column from the top: legend, the numbers, the advice, the notes
-    top = 0.84
-    if text:
-        h = min(0.5 if has_advice else 0.7, 0.024 * (len(text) + 1))
-        t = side.table(cellText=text, colLabels=["e, nu", "tol", "CPU µs", "sweeps", "imp err",
-                                                 "p^s err", "s^s err", "compl."],
-                       cellLoc="center", bbox=[0.0, top - h, 1.0, h])  # fmt: skip
-        t.auto_set_font_size(False)
-        t.set_fontsize(7)
-        top -= h + 0.03
-    if has_advice:
-        top = _advice_table(side, advice, top=top)
-        lines = []
-    else:
-        lines = ["largest tol whose p^s and s^s errors (and every smaller tol's)",
-                 "are below one default run's statistical error:"]  # fmt: skip
-        for _, r in largest_enough_tol(table).iterrows():
-            best = "none" if not np.isfinite(r["tol_enough"]) else f"{r['tol_enough']:g}"
-            lines.append(f"  e = {r['e']:g}, nu = {r['nu']:g}: tol = {best}"
-                         f"  (one-run error {r['rel_err_one_run']:.2g})")  # fmt: skip
-    if tols and len(table) and (largest_enough_tol(table)["tol_enough"] == max(tols)).any():
-        lines.append(f"tol = {max(tols):g} is the largest replayed: larger may be enough")
-    lines += [f"points at {floor:.0e}: below the exact reference's accuracy (e.g.",
-              "steps of binary collisions only, solved in closed form)"]  # fmt: skip
-    side.text(0.0, top - 0.01, "\n".join(lines), fontsize=8, va="top",
-              transform=side.transAxes)  # fmt: skip
-    n = int(table["steps"].max()) if len(table) else 0
-    N = int(table["N"].max()) if len(table) else 0
-    dt = float(table["dt"].max()) if len(table) else math.nan
-    fig.suptitle(f"Solver tolerance on the same problems: {n} recorded steps per cell "
-                 f"(N = {N}, dt = {dt:g}), each solved at every tol and exactly",
-                 fontsize=10)  # fmt: skip
-    return fig
-
-
-def _advice_table(ax, advice: pd.DataFrame, top: float) -> float:
-    """The advice (``speed_advice.csv``) as a heading and a table on ``ax`` from ``top``
-    (axes units) down; returns the height left below it."""
-
-    def _g(r, key, f="g"):
-        v = r.get(key, math.nan)
-        return "none" if not np.isfinite(v) else format(v, f)
-
-    rows = [[str(r["regime"]) if isinstance(r["regime"], str) and r["regime"]
-             else f"{r['e']:g}, {r['nu']:g}", _g(r, "dt_enough"), _g(r, "dt_not_excluded"),
-             _g(r, "tol_enough"), _g(r, "dt_rel_err_p_s", ".2g"),
-             _g(r, "tol_rel_err_p_s", ".2g")] for _, r in advice.iterrows()]  # fmt: skip
-    ax.text(0.0, top, "advice: the largest dt and tol whose bias of p^s and s^s (and every\n"
-            "smaller value's) is below one default run's seed-scaled statistical error\n"
-            "(dt 2σ: the largest dt whose bias is not shown above it at 2 sigma;\n"
-            "err: that relative error of p^s at the dt, at the replay's dt)",
-            fontsize=8, va="top", transform=ax.transAxes)  # fmt: skip
-    top -= 0.105
-    h = 0.04 * (len(rows) + 1)
-    t = ax.table(cellText=rows, colLabels=["regime", "dt", "dt (2σ)", "tol", "err (dt)",
-                                           "err (tol)"],
-                 colWidths=[0.26, 0.14, 0.14, 0.14, 0.16, 0.16],
-                 cellLoc="center", bbox=[0.0, top - h, 1.0, h])  # fmt: skip
-    t.auto_set_font_size(False)
-    t.set_fontsize(8)
-    return top - h - 0.03
-
-
-def make_figure(table, out) -> list:
-    """Draw :func:`fig_tolerance_replay` from the summary table (a DataFrame or a CSV path)
-    and write ``out`` (.png) and its .pdf. Returns the written paths."""
-    from granular.study.figures import read_table, save
-
-    if not isinstance(table, pd.DataFrame):
-        table = read_table(table, "tolerance-replay")
-    return save(fig_tolerance_replay(table), out)

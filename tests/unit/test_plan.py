@@ -82,10 +82,12 @@ def test_equilibrium_time_step_series():
     assert Plan(CFG).equilibrium_dt_runs == []
     cfg = merge(CFG, {"equilibrium_dt": {"enabled": True, "dt": [0.001, 0.0005, 0.002]}})
     p = Plan(cfg)
-    want = [(nu, dt) for nu in ("0.3", "0.7") for dt in ("0.0005", "0.001", "0.002")]
+    assert p.equilibrium_dt_values == ["0.0005", "0.001", "0.002"]
+    # dt = 0.002 is equilibrium.dt: the equilibrium runs are those points, not run twice
+    want = [(nu, dt) for nu in ("0.3", "0.7") for dt in ("0.0005", "0.001")]
     assert p.equilibrium_dt_runs == want
     jobs = [j for j in p.jobs() if j["kind"] == "equilibrium_dt"]
-    assert len(jobs) == 6 and all(j["e"] == "1" for j in jobs)
+    assert len(jobs) == 4 and all(j["e"] == "1" for j in jobs)
     j = next(j for j in jobs if j["nu"] == "0.3" and j["dt"] == "0.0005")
     assert j["most"] == pytest.approx(10 / 0.0005 * 1000 * 1e-6 / 60 + 0.1)
     off = merge(cfg, {"equilibrium_dt": {"enabled": False}})

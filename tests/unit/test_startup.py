@@ -2,6 +2,7 @@
 pandas or scipy.linalg (0.2-0.4 s and 0.15-0.2 s of CPU each), and numba imported through
 granular.numba_start still compiles BLAS calls and leaves scipy.linalg importable."""
 
+import os
 import subprocess
 import sys
 
@@ -49,3 +50,14 @@ def test_a_tiny_simulate_imports_neither_pandas_nor_scipy_linalg(tmp_path):
     )
     assert _python(code) == ["0", "False", "False"]
     assert (tmp_path / "run" / "contacts.parquet").exists()
+
+
+def test_the_plain_import_can_be_chosen_by_environment():
+    """GRANULAR_PLAIN_NUMBA_IMPORT makes import_numba a plain import (scipy.linalg loaded by
+    numba's probe as usual): the way out should a numba release need the probe."""
+    code = ("import sys; from granular.numba_start import import_numba; import_numba(); "
+            "print('scipy.linalg' in sys.modules)")  # fmt: skip
+    env = dict(os.environ, GRANULAR_PLAIN_NUMBA_IMPORT="1")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "True"

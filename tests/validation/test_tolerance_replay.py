@@ -10,6 +10,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from granular.study import figures_replay
 from granular.study import tolerance_replay as tr
 
 
@@ -111,7 +112,7 @@ def test_summary_and_advice_on_a_synthetic_table(tmp_path):
     assert t["enough"].tolist() == [True, True, False]
     adv = tr.largest_enough_tol(table)
     assert adv["tol_enough"].tolist() == [1e-3]
-    paths = tr.make_figure(table, tmp_path / "tolerance_replay.png")
+    paths = figures_replay.make_figure(table, tmp_path / "tolerance_replay.png")
     assert all(p.is_file() and p.stat().st_size > 0 for p in paths)
 
 

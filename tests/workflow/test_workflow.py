@@ -136,7 +136,8 @@ def test_default_target_is_the_study(tmp_path):
     assert counts.get("simulate_seed") == str(6 * 7 * 2)
     assert counts.get("equilibrate") == "14"
     # the elastic runs again at three dt (equilibrium_dt), each reduced
-    assert counts.get("equilibrate_dt") == counts.get("reduce_equilibrium_dt") == str(14 * 3)
+    # (dt = 0.002 is the equilibrium runs' own: they are its points, not run twice)
+    assert counts.get("equilibrate_dt") == counts.get("reduce_equilibrium_dt") == str(14 * 2)
     assert counts.get("size_simulate") == str(4 * 2)
     assert counts.get("convergence") == "1"
 
@@ -258,9 +259,9 @@ def test_results_dir_separates_trees(tmp_path):
 
 @needs_snakemake
 def test_equilibrium_time_step_series_is_planned_and_switched_off(tmp_path):
-    """config equilibrium_dt (issue 12): the quick config runs its elastic runs at three dt
-    (3 nu x 3 dt), each reduced, under results/quick/equilibrium_dt/, as inputs of the
-    convergence table; `equilibrium_dt: {enabled: false}` in a further --configfile plans
+    """config equilibrium_dt (issue 12): the quick config runs its elastic runs at two more
+    dt (3 nu x 2 dt; the third, equilibrium.dt, is the equilibrium runs'), each reduced,
+    under results/quick/equilibrium_dt/, as inputs of the convergence table; `equilibrium_dt: {enabled: false}` in a further --configfile plans
     none, and the existing elastic runs (results/.../equilibrium/nu=...) are planned
     either way."""
     wd = workdir(tmp_path)
@@ -269,7 +270,7 @@ def test_equilibrium_time_step_series_is_planned_and_switched_off(tmp_path):
     assert r.returncode == 0, (r.stdout + r.stderr)[-2000:]
     out = r.stdout + r.stderr
     counts = _job_counts(out)
-    assert counts.get("equilibrate_dt") == counts.get("reduce_equilibrium_dt") == "9"
+    assert counts.get("equilibrate_dt") == counts.get("reduce_equilibrium_dt") == "6"
     assert counts.get("equilibrate") == "3"
     assert "results/quick/equilibrium_dt/nu=0.79/dt=0.001/observables.json" in out
     (wd / "off.yaml").write_text("equilibrium_dt: {enabled: false}\n")

@@ -99,6 +99,12 @@ RUN_DIRS = [cell_dir(*c) for c in CELLS] + [seed_dir(*r) for r in SEED_RUNS]
 # the elastic runs at several dt (config equilibrium_dt; empty when off): chi and chi_virial
 # at dt -> 0, rows e = 1 of convergence.csv
 EQ_DT_DIRS = [eq_dt_dir(nu, dt) for nu, dt in PLAN.equilibrium_dt_runs]
+# ... and at equilibrium.dt, the equilibrium runs themselves (same settings: not run twice)
+EQ_SERIES_DIRS = EQ_DT_DIRS + (
+    [eq_dir(nu) for nu in NU_VALUES]
+    if fmt(EQUIL["dt"]) in PLAN.equilibrium_dt_values
+    else []
+)
 
 
 def nearest_cell(e, nu):

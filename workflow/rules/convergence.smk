@@ -121,7 +121,7 @@ rule convergence:
         obs=[f"{d}/observables.json" for d in RUN_DIRS],
         runs=[f"{d}/run.json" for d in RUN_DIRS],
         # the elastic runs at several dt (none when equilibrium_dt is off): rows e = 1
-        eq_dt=[f"{d}/observables.json" for d in EQ_DT_DIRS],
+        eq_dt=[f"{d}/observables.json" for d in EQ_SERIES_DIRS],
         # z_tau (contacts that lasted a fixed time) is read from the contacts' age column
         contacts=[f"{d}/contacts.parquet" for d in RUN_DIRS],
     output:
@@ -149,7 +149,7 @@ rule convergence:
     conda:
         "../envs/granular.yaml"
     params:
-        dirs=" ".join(RUN_DIRS + EQ_DT_DIRS),
+        dirs=" ".join(RUN_DIRS + EQ_SERIES_DIRS),
         cells=" ".join(f"{fmt(c['e'])},{fmt(c['nu'])}" for c in SWEEP["cells"]),
         estimator=FIGS["xi_estimator"],
         version=VERSION,

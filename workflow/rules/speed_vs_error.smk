@@ -177,14 +177,14 @@ rule tolerance_replay:
         tols=" ".join(str(t) for t in REPLAY["tols"]),
         r=REPLAY,
         seed=config["seed"],
-        run_tol=SHEAR["tol"],
+        run_tol=opt("--run-tol", SHEAR.get("tol")),  # null: the engine's default
         version=VERSION,
         src=REPLAY_SRC,
     shell:
         "NUMBA_NUM_THREADS={threads} granular tolerance-replay --cells {params.cells}"
         " --tols {params.tols} --steps {params.r[steps]} --every {params.r[every]}"
         " --transient {params.r[transient]} --dt {params.r[dt]}"
-        " --n-grains {params.r[n_grains]} --seed {params.seed} --run-tol {params.run_tol}"
+        " --n-grains {params.r[n_grains]} --seed {params.seed} {params.run_tol}"
         " --batches {params.r[batches]} --batch-s {params.r[batch_s]}"
         " --out-steps {output.steps} > {log} 2>&1"
 

@@ -288,7 +288,9 @@ properties:
       enabled: {type: boolean, default: false}
       dt:
         description: time steps [d / sqrt(T0)], at least two for a limit (three for its chi^2)
-        $ref: "#/definitions/positive_list"
+        type: array
+        minItems: 2
+        items: {$ref: "#/definitions/positive"}
     default: {enabled: false}
   resources:
     description: cost model behind the cluster resource requests (no effect on results)
