@@ -261,9 +261,9 @@ def test_results_dir_separates_trees(tmp_path):
 def test_equilibrium_time_step_series_is_planned_and_switched_off(tmp_path):
     """config equilibrium_dt (issue 12): the quick config runs its elastic runs at two more
     dt (3 nu x 2 dt; the third, equilibrium.dt, is the equilibrium runs'), each reduced,
-    under results/quick/equilibrium_dt/, as inputs of the convergence table; `equilibrium_dt: {enabled: false}` in a further --configfile plans
-    none, and the existing elastic runs (results/.../equilibrium/nu=...) are planned
-    either way."""
+    under results/quick/equilibrium_dt/, as inputs of the convergence table;
+    `equilibrium_dt: {enabled: false}` in a further --configfile plans none, and the
+    existing elastic runs (results/.../equilibrium/nu=...) are planned either way."""
     wd = workdir(tmp_path)
     quick = ("--configfile", "config/quick.yaml")
     r = snakemake(wd, "-n", "-j2", *quick)
