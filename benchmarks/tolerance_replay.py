@@ -12,11 +12,10 @@ defines every column). Writes, under ``--out-dir`` (or where ``--out-table``, ``
     tolerance_replay.csv         one row per cell and tol (the table beside the figure)
     tolerance_replay.png / .pdf  error against solve time, complementarity, table, advice
 
-The one-run statistical error of p^s that decides "enough": the dense cells (nu >= 0.7)
-take the study's target error (0.02, config/config.yaml ``target_error``: a default dense run
-stops there); the others the block-averaged relative error of p^s of the recording run itself
-(15 strain with a 5 strain transient: a default run), unless ``--stat-error e,nu=OBS.json``
-names an observables.json to take ``p_s_err / p_s`` from.
+The one-run statistical error of p^s that decides "enough": the block-averaged relative
+error of p^s of the recording run itself, as ``granular tolerance-replay`` without
+``--error-table``, unless ``--stat-error e,nu=OBS.json`` names an observables.json to take
+``p_s_err / p_s`` from (the workflow uses the study's seed-scaled errors instead).
 
 The workflow runs the same replay, smaller, as ``granular tolerance-replay`` (rules
 tolerance_replay and tolerance_replay_table in workflow/rules/speed_vs_error.smk), with the
@@ -104,9 +103,7 @@ def main(argv=None) -> int:
     for (e, nu), own in own_err.items():
         if (e, nu) in given:
             errs[(e, nu)] = given[(e, nu)]
-        elif nu >= 0.7:
-            errs[(e, nu)] = (tr.TARGET_ERROR, "target error of the dense cells (config.yaml)")
-        else:
+        else:  # as `granular tolerance-replay` without --error-table
             errs[(e, nu)] = (own, "block error of p^s of the recording run")
     table = tr.summarise(steps, errs)
     table.to_csv(out_table, index=False)

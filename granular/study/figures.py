@@ -994,8 +994,9 @@ def fig_speed_vs_error(sve, peer=(None, None)):
                          title="peer: marker = engine, stiffness", title_fontsize=8)  # fmt: skip
             pside.text(0.0, 0.45, "y: |value - LAMMPS's k -> inf limit| / limit,\n"
                        "error bar: its error (seeds and the limit's fit);\n"
-                       "x: wall time per unit strain of one run\n(each engine on its own "
-                       "machine, see benchmarks/README.md)", fontsize=8, va="top",
+                       "x: wall time per unit strain of one run\n(both engines on one core "
+                       "of one machine, interleaved:\nbenchmarks/peer_lammps.py; not the "
+                       "study's machine time above)", fontsize=8, va="top",
                        transform=pside.transAxes)  # fmt: skip
     fig.suptitle("Speed against error: the sweep's error against the finest (dt, tol) run "
                  "(reference runs have error 0, not shown)" + ("; below: soft contacts"

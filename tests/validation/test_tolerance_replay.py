@@ -133,6 +133,8 @@ def test_the_benchmark_script_writes_its_tables_and_figure(tmp_path):
     steps = pd.read_csv(tmp_path / "tolerance_replay_steps.csv")
     assert list(table.columns) == tr.TABLE_COLUMNS and len(table) == 2
     assert list(steps.columns) == tr.STEP_COLUMNS and len(steps) == 4
-    assert (table["rel_err_one_run"] == tr.TARGET_ERROR).all()  # nu >= 0.7: the target
+    # without --stat-error: the recording run's own block error of p^s
+    assert (table["err_source"] == "block error of p^s of the recording run").all()
+    assert (table["rel_err_one_run"] > 0).all() and table["rel_err_one_run"].nunique() == 1
     assert (tmp_path / "tolerance_replay.png").is_file()
     assert (tmp_path / "tolerance_replay.pdf").is_file()
