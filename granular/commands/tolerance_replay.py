@@ -126,16 +126,11 @@ def add_arguments(parser) -> None:
 
 def _cells(specs) -> list[tuple[float, float]]:
     from granular.contracts import NU_MAX
+    from granular.study.tables_io import parse_cells
 
     out = []
-    for s in specs:
-        parts = str(s).split(",")
-        try:
-            if len(parts) != 2:
-                raise ValueError
-            e, nu = float(parts[0]), float(parts[1])
-        except ValueError:
-            raise UserError(f"--cells {s!r} is not of the form E,NU (e.g. 0.5,0.7)") from None
+    for e, nu in parse_cells(specs, "--cells"):
+        s = f"{e:g},{nu:g}"
         check_range(f"--cells {s}: e", e, 0.0, 1.0)
         check_range(f"--cells {s}: nu", nu, 0.0, NU_MAX, lo_open=True)
         if (e, nu) not in out:

@@ -87,7 +87,7 @@ from granular.errors import UserError
 from granular.observables import stats
 from granular.study.collect import collapse_table, read_observables
 from granular.study.tables_io import column as _num
-from granular.study.tables_io import load_json_object
+from granular.study.tables_io import load_json_object, parse_cells
 
 # Every observable a figure draws (stress figures, anisotropy, network, collapse with each
 # estimator's closed-form rhs, speed vs error), and z_tau, z of the contacts that lasted
@@ -711,20 +711,6 @@ def collapse_statistics(conv: pd.DataFrame, points: pd.DataFrame, estimator: str
 # ---------------------------------------------------------------- the command --------------
 
 
-def parse_cells(specs) -> list[tuple[float, float]]:
-    """``["0.5,0.7", ...]`` -> [(0.5, 0.7), ...]; :class:`UserError` naming a bad entry."""
-    out = []
-    for s in specs:
-        parts = str(s).split(",")
-        try:
-            if len(parts) != 2:
-                raise ValueError
-            out.append((float(parts[0]), float(parts[1])))
-        except ValueError:
-            raise UserError(f"cell {s!r} is not of the form E,NU (e.g. 0.5,0.7)") from None
-    return out
-
-
 def write_convergence_tables(args) -> None:
     """``granular collect --runs RUN... --out-convergence CSV [...]``: read the runs, write
     every table asked for (module docstring), print a summary (the scales, the first-order
@@ -733,7 +719,7 @@ def write_convergence_tables(args) -> None:
 
     if not args.out_convergence:
         raise UserError("--runs needs --out-convergence CSV")
-    cells = parse_cells(args.dt_bias_cells) if args.dt_bias_cells else None
+    cells = parse_cells(args.dt_bias_cells, "--dt-bias-cells") if args.dt_bias_cells else None
     runs = read_runs(args.runs)
     conv, pts = convergence_tables(runs)
     eq = is_equilibrium(runs)

@@ -62,3 +62,18 @@ def largest_enough(values, enough) -> float:
     v, ok = v[order], ok[order]
     n = len(ok) if ok.all() else int(np.argmin(ok))
     return float(v[n - 1]) if n else math.nan
+
+
+def parse_cells(specs, flag: str = "--cells") -> list[tuple[float, float]]:
+    """``["0.5,0.7", ...]`` -> ``[(0.5, 0.7), ...]`` (the ``E,NU`` cell syntax of the command
+    line); :class:`UserError` naming ``flag`` and the bad entry. Ranges are the caller's."""
+    out = []
+    for s in specs:
+        parts = str(s).split(",")
+        try:
+            if len(parts) != 2:
+                raise ValueError
+            out.append((float(parts[0]), float(parts[1])))
+        except ValueError:
+            raise UserError(f"{flag} {s!r} is not of the form E,NU (e.g. 0.5,0.7)") from None
+    return out
