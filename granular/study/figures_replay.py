@@ -10,8 +10,8 @@ import math
 import numpy as np
 import pandas as pd
 
+from granular.study.replay_tables import _cell_order, largest_enough_tol
 from granular.study.speed_vs_error import REGIMES
-from granular.study.tolerance_replay import _cell_order, largest_enough_tol
 
 _MARKERS = "osD^vph*<>"
 
@@ -114,17 +114,18 @@ def fig_tolerance_replay(table: pd.DataFrame, advice: pd.DataFrame | None = None
         t.auto_set_font_size(False)
         t.set_fontsize(7)
         top -= h + 0.03
+    best_tol = largest_enough_tol(table) if len(table) else None
     if has_advice:
         top = _advice_table(side, advice, top=top)
         lines = []
     else:
         lines = ["largest tol whose p^s and s^s errors (and every smaller tol's)",
                  "are below one default run's statistical error:"]  # fmt: skip
-        for _, r in largest_enough_tol(table).iterrows():
+        for _, r in (best_tol if best_tol is not None else largest_enough_tol(table)).iterrows():
             best = "none" if not np.isfinite(r["tol_enough"]) else f"{r['tol_enough']:g}"
             lines.append(f"  e = {r['e']:g}, nu = {r['nu']:g}: tol = {best}"
                          f"  (one-run error {r['rel_err_one_run']:.2g})")  # fmt: skip
-    if tols and len(table) and (largest_enough_tol(table)["tol_enough"] == max(tols)).any():
+    if tols and best_tol is not None and (best_tol["tol_enough"] == max(tols)).any():
         lines.append(f"tol = {max(tols):g} is the largest replayed: larger may be enough")
     lines += [f"points at {floor:.0e}: below the exact reference's accuracy (e.g.",
               "steps of binary collisions only, solved in closed form)"]  # fmt: skip

@@ -31,6 +31,7 @@ import numpy as np
 import pandas as pd
 
 from granular.errors import UserError
+from granular.study.tables_io import largest_enough
 
 QUANTITIES = ("p_s", "s_s", "z")
 COLUMNS = [
@@ -144,15 +145,6 @@ ADVICE_COLUMNS = [
 ]  # fmt: skip
 
 
-def _largest_enough(values, enough) -> float:
-    """The largest value whose ``enough`` holds together with that of every smaller value
-    (NaN if the smallest already fails)."""
-    order = np.argsort(values)
-    v, ok = np.asarray(values, float)[order], np.asarray(enough, bool)[order]
-    n = len(ok) if ok.all() else int(np.argmin(ok))
-    return float(v[n - 1]) if n else math.nan
-
-
 def advice_table(dt_bias: pd.DataFrame, tol_table: pd.DataFrame) -> pd.DataFrame:
     """The advice derived from the speed-vs-error study (issue 16 item 5), one row per cell
     of ``dt_bias`` (``dt_bias.csv``, granular.study.convergence) matched to the nearest cell
@@ -189,7 +181,7 @@ def advice_table(dt_bias: pd.DataFrame, tol_table: pd.DataFrame) -> pd.DataFrame
         for q in ("p_s", "s_s", "z", "lhs_p"):
             sub = cell[cell["observable"] == q]
             row[f"dt_enough_{q}"] = (
-                _largest_enough(sub["dt"], sub["enough"]) if len(sub) else math.nan
+                largest_enough(sub["dt"], sub["enough"]) if len(sub) else math.nan
             )
         st = cell[cell["observable"].isin(["p_s", "s_s"])]
         below = (
@@ -198,7 +190,7 @@ def advice_table(dt_bias: pd.DataFrame, tol_table: pd.DataFrame) -> pd.DataFrame
             .all()
         )
         row["dt_not_excluded"] = (
-            _largest_enough(below.index.to_numpy(float), below.to_numpy()) if len(st) else math.nan
+            largest_enough(below.index.to_numpy(float), below.to_numpy()) if len(st) else math.nan
         )
         both = (row["dt_enough_p_s"], row["dt_enough_s_s"])  # NaN (none enough) wins
         row["dt_enough"] = min(both) if all(map(math.isfinite, both)) else math.nan
@@ -213,7 +205,7 @@ def advice_table(dt_bias: pd.DataFrame, tol_table: pd.DataFrame) -> pd.DataFrame
             te, tnu = have[int(np.argmin(d2))]
             g = tol_table[(tol_table["e"] == te) & (tol_table["nu"] == tnu)].sort_values("tol")
             row["tol_values"] = ";".join(f"{t:g}" for t in g["tol"])
-            row["tol_enough"] = _largest_enough(g["tol"], g["enough"])
+            row["tol_enough"] = largest_enough(g["tol"], g["enough"])
             row["tol_rel_err_p_s"] = float(g["rel_err_one_run"].iloc[0])
             row["tol_rel_err_s_s"] = float(g["rel_err_one_run_s"].iloc[0])
             row["err_source"] = str(g["err_source"].iloc[0])
