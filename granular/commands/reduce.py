@@ -66,11 +66,6 @@ def _unlink_quietly(path: Path) -> None:
         path.unlink(missing_ok=True)
 
 
-def write_json_atomic(path, data) -> None:
-    """Write ``data`` as JSON to ``path`` through a temporary file and os.replace."""
-    write_json_files({Path(path): data})
-
-
 def write_json_files(files: dict) -> None:
     """Write several JSON files all or none: each to a temporary file first, then all are
     renamed into place. On failure (UserError, one line) no temporary file is left."""

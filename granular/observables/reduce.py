@@ -216,7 +216,7 @@ class _StepStream:
             raise UserError(f"{str(self.path)!r} is not in step order")
         self.last = int(s[-1])
         keep = s >= self.first
-        if "force" in b:  # the sum of each batch, in the order mean_contact_force takes it
+        if "force" in b:  # <F> (normalises P(f)): summed batch by batch, in table order
             self.force_sum += float(np.sum(b["force"][keep]))
             self.force_rows += int(np.count_nonzero(keep))
         if np.any(keep):
@@ -265,20 +265,6 @@ def iter_step_chunks(contacts_pf, grains_pf, paths, first_step, streams=None):
 
 
 # ----------------------------------------------------------------------------- sampled steps
-
-
-def mean_contact_force(contacts_pf, path, first_step) -> tuple[float, int]:
-    """Mean F over all contacts of the sampled steps (normalises P(f)); and their number.
-
-    (:func:`_sampled_sums` takes the same sums while streaming the contacts; this reads the
-    table for them alone.)
-    """
-    s, n = 0.0, 0
-    for b in _batches(contacts_pf, ["step", "force"], path):
-        keep = b["step"] >= first_step
-        s += float(np.sum(b["force"][keep]))
-        n += int(np.count_nonzero(keep))
-    return (s / n if n else math.nan), n
 
 
 def _sampled_sums(tables, paths, run, series, warnings):

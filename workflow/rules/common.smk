@@ -92,8 +92,6 @@ def sweep_dir(e, nu, dt, tol):
 
 
 SWEEP_POINTS = PLAN.sweep_points()
-# equilibrium runs are needed at every nu of the grid and of the sweep
-EQ_NU = PLAN.equilibrium_nu()
 # every run directory of the sheared grid, every seed (the convergence table's input)
 RUN_DIRS = [cell_dir(*c) for c in CELLS] + [seed_dir(*r) for r in SEED_RUNS]
 # the elastic runs at several dt (config equilibrium_dt; empty when off): chi and chi_virial
