@@ -48,6 +48,8 @@ def test_target_error_stops_the_run_early(tmp_path):
     import pyarrow.parquet as pq
 
     assert pq.read_metadata(out / "series.parquet").num_rows == run["steps"]
+    grains = pq.read_table(out / "grains.parquet", columns=["step"]).column("step")
+    assert max(grains.to_pylist()) == run["steps"]  # the last sample is the stopping step
 
 
 def test_large_dt_is_warned_on_stderr_and_recorded(tmp_path):
@@ -106,6 +108,17 @@ def test_collect_rejects_an_unknown_estimator(tiny_study, tmp_path):
     assert not (tmp_path / "o.csv").exists()
 
 
+@pytest.fixture(scope="module")
+def collected(tiny_study, tmp_path_factory):
+    """The tiny study's observables, collapse and equilibrium tables (collect, once)."""
+    root, eq, cells = tiny_study
+    t = tmp_path_factory.mktemp("tables")
+    ok(cli("collect", "--cells", *cells, "--equilibrium", eq / "observables.json",
+           "--out-observables", t / "obs.csv", "--out-collapse", t / "collapse.csv",
+           "--out-equilibrium", t / "eq.csv"))  # fmt: skip
+    return t
+
+
 @pytest.mark.parametrize(
     "name, extra",
     [
@@ -115,13 +128,9 @@ def test_collect_rejects_an_unknown_estimator(tiny_study, tmp_path):
         ("collapse_estimators", []),
     ],
 )
-def test_plot_draws_from_collected_tables(tiny_study, tmp_path, name, extra):
-    root, eq, cells = tiny_study
-    t = tmp_path
-    ok(cli("collect", "--cells", *cells, "--equilibrium", eq / "observables.json",
-           "--out-observables", t / "obs.csv", "--out-collapse", t / "collapse.csv",
-           "--out-equilibrium", t / "eq.csv"))  # fmt: skip
-    png = t / f"{name}.png"
+def test_plot_draws_from_collected_tables(collected, tmp_path, name, extra):
+    t = collected
+    png = tmp_path / f"{name}.png"
     ok(cli("plot", name, "--observables", t / "obs.csv", "--collapse", t / "collapse.csv",
            "--equilibrium", t / "eq.csv", *extra, "--out", png))  # fmt: skip
     assert png.stat().st_size > 10_000  # a drawn figure, not an empty canvas

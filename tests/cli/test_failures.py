@@ -1,9 +1,7 @@
 """A run that fails stops with a message naming the step, keeps its last checkpoint, and
-writes no table (issue 6); a too-large dt is flagged in run.json."""
+writes no table (issue 6)."""
 
 from __future__ import annotations
-
-import json
 
 import numpy as np
 import pytest
@@ -57,27 +55,8 @@ def test_stalled_solver_stops_the_run(tmp_path, monkeypatch):
     assert not (tmp_path / "run.json").exists()
 
 
-def test_large_dt_is_flagged(tmp_path):
-    """dt = 0.02 moves grains by more than 5 % of d per step (but stays within the Verlet
-    skin, see tests/cli/test_bad_input.py for the refusal beyond it): warned, said in run.json."""
-    run = simulate(_params(dt=0.02, strain=2.0, transient=0.5), tmp_path, log=DEVNULL)
-    assert any("per step" in w for w in run["warnings"])
-    assert json.loads((tmp_path / "run.json").read_text())["warnings"] == run["warnings"]
-
-
-def test_target_error_stops_early_and_resumes(tmp_path):
-    """--target-error ends a run once p_s and s_s are known to the target (after
-    min_strain), and says so in run.json; a loose target stops well before --strain."""
-    p = _params(strain=30.0, transient=1.0, target_error=0.05, min_strain=2.0)
-    run = simulate(p, tmp_path, log=DEVNULL)
-    stop = run["stopped_early"]
-    assert stop is not None and stop["rel_err_p_s"] < 0.05 and stop["rel_err_s_s"] < 0.05
-    assert run["steps"] < p.n_steps()
-    import pyarrow.parquet as pq
-
-    s = pq.read_table(tmp_path / "series.parquet", columns=["step"]).to_pandas()
-    g = pq.read_table(tmp_path / "grains.parquet", columns=["step"]).to_pandas()
-    assert len(s) == run["steps"] and g.step.max() == run["steps"]
+# the large-dt warning and --target-error stopping a run early are tested through the
+# command line: tests/cli/test_cli_study_options.py
 
 
 def test_target_error_only_for_sheared_runs():

@@ -13,6 +13,7 @@ import json
 import math
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -509,8 +510,11 @@ def test_limit_figures_survive_empty_tables(tmp_path):
         files[k] = tmp_path / f"{k}.csv"
         df.to_csv(files[k], index=False)
     for name in ("collapse_limit", "network_limit", "dt_bias"):
-        make_limit_figure(name, tmp_path / f"{name}.png", convergence=files["conv"],
-                          points=files["pts"], dt_bias=files["bias"])  # fmt: skip
+        paths = make_limit_figure(name, tmp_path / f"{name}.png", convergence=files["conv"],
+                                  points=files["pts"], dt_bias=files["bias"])  # fmt: skip
+        # a figure (saying there is no data) is written, PNG and PDF, not an exception
+        assert sorted(p.suffix for p in map(Path, paths)) == [".pdf", ".png"]
+        assert all(Path(p).stat().st_size > 1000 for p in paths)
 
 
 def test_plot_command_draws_a_limit_figure(tmp_path, limit_tables):

@@ -11,10 +11,21 @@ from granular.observables import network_model as fn
 BASES = [0.0, 0.3, 0.5, 0.999999, 1.0, 1.0000003, 1.4, -0.3, -0.8]
 
 
+def _geo(r, L):
+    """sum_{l=1}^{L} r^l, term by term (the reference, written here, not the module's)."""
+    return float(sum(r**l for l in range(1, int(L) + 1)))
+
+
+def _double(r, q, L):
+    """sum_{l=1}^{L} sum_{i=0}^{l} q^i r^(l-i), term by term."""
+    return float(sum(q**i * r ** (l - i) for l in range(1, int(L) + 1) for i in range(l + 1)))
+
+
 @pytest.mark.parametrize("L", [1, 2, 3, 5, 8])
 def test_closed_geometric_sum_equals_explicit(L):
     for r in BASES:
-        assert fn.geometric_sum(r, L) == pytest.approx(fn.explicit_geometric_sum(r, L), abs=1e-9)
+        assert fn.geometric_sum(r, L) == pytest.approx(_geo(r, L), abs=1e-9)
+        assert fn.explicit_geometric_sum(r, L) == pytest.approx(_geo(r, L), abs=1e-12)
         want = float(sum(k * r**k for k in range(1, L + 1)))
         assert fn.weighted_geometric_sum(r, L) == pytest.approx(want, abs=1e-8)
 
@@ -22,7 +33,8 @@ def test_closed_geometric_sum_equals_explicit(L):
 @pytest.mark.parametrize("L", [1, 2, 3, 4, 7])
 def test_closed_double_sum_equals_explicit(L):
     for r, q in itertools.product(BASES, BASES):
-        want = fn.explicit_double_sum(r, q, L)
+        want = _double(r, q, L)
+        assert fn.explicit_double_sum(r, q, L) == pytest.approx(want, abs=1e-12)
         assert fn.double_sum(r, q, L) == pytest.approx(want, rel=1e-7, abs=1e-8), (r, q)
 
 
@@ -49,8 +61,8 @@ def test_continuous_in_r_and_q_at_real_L():
 def test_real_L_is_between_integer_sums_for_positive_base():
     for r in (0.3, 0.9, 1.0):
         for L in (1.2, 2.5, 3.9):
-            lo = fn.explicit_geometric_sum(r, math.floor(L))
-            hi = fn.explicit_geometric_sum(r, math.floor(L) + 1)
+            lo = _geo(r, math.floor(L))
+            hi = _geo(r, math.floor(L) + 1)
             assert lo <= fn.geometric_sum(r, L) <= hi
 
 
@@ -121,15 +133,15 @@ def test_real_L_sums_match_closed_forms_at_small_L(r, L):
 @pytest.mark.parametrize("x", [0.0, 0.3, 0.99, 1.0, 1.7, -0.4])
 @pytest.mark.parametrize("n", [0, 1, 2, 5, 11])
 def test_both_forms_equal_the_explicit_sums_at_integer_L(x, n):
-    ref = fn.explicit_geometric_sum(x, n)
+    ref = _geo(x, n)
     assert fn.geometric_sum(x, n) == pytest.approx(ref, rel=1e-9, abs=1e-12)
     for q in (x, 0.5 * x, x + 0.2, -0.3):
-        ref2 = fn.explicit_double_sum(x, q, n)
+        ref2 = _double(x, q, n)
         assert fn.double_sum(x, q, n) == pytest.approx(ref2, rel=1e-7, abs=1e-10)
     # the linear form interpolates between explicit sums: exact at integer L
     Phi, z = x, 2.0  # r = min(x, 1)
     assert fn.rhs_p(Phi, z, n, "linear") == pytest.approx(
-        fn.explicit_geometric_sum(min(x, 1.0), n), rel=1e-12, abs=1e-12
+        _geo(min(x, 1.0), n), rel=1e-12, abs=1e-12
     )
 
 
