@@ -12,12 +12,12 @@ import shutil
 import signal
 import subprocess
 import sys
-import time
 from dataclasses import fields
 
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
+from cli_helpers import cli, one_line_error, tables, wait_for
 
 from granular.sim.params import RunParams
 
@@ -27,26 +27,6 @@ Q = ["--e", "0.5", "--nu", "0.5", "--dt", "1e-3", "--n-grains", "50", "--strain"
 LONG = ["--e", "0.5", "--nu", "0.7", "--dt", "1e-3", "--n-grains", "200", "--strain", "40",
         "--transient", "1", "--sample-every", "0.1", "--checkpoint-every", "5",
         "--threads", "1", "--seed", "4", "--progress-every", "0"]  # fmt: skip
-
-
-def cli(*args, timeout=300, **kw):
-    return subprocess.run([sys.executable, "-m", "granular", *map(str, args)],
-                          capture_output=True, text=True, timeout=timeout, **kw)  # fmt: skip
-
-
-def one_line_error(r, code, *needles):
-    """Exit ``code``, one stderr line holding every needle, no traceback."""
-    assert r.returncode == code, (r.returncode, r.stderr)
-    assert "Traceback" not in r.stderr, r.stderr
-    lines = [ln for ln in r.stderr.strip().splitlines() if "warning" not in ln]
-    assert len(lines) == 1, r.stderr
-    for n in needles:
-        assert n in lines[0], (n, lines[0])
-    return lines[0]
-
-
-def tables(out):
-    return {t: pq.read_table(out / f"{t}.parquet") for t in ("series", "contacts", "grains")}
 
 
 # ------------------------------------------------------------------ item 1: every field
@@ -145,13 +125,6 @@ def test_bad_value_one_line(args, needle, tmp_path):
 # ----------------------------------------------------- items 2, 5: lock and signals, resume
 
 
-def _wait_for(path, proc, limit=300):
-    deadline = time.time() + limit
-    while not path.exists() and time.time() < deadline and proc.poll() is None:
-        time.sleep(0.02)
-    assert proc.poll() is None, "the run finished before it could be interrupted"
-
-
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory):
     out = tmp_path_factory.mktemp("ref") / "run"
@@ -168,7 +141,7 @@ def test_second_writer_is_refused_and_touches_nothing(tmp_path):
     cmd = [sys.executable, "-m", "granular", "simulate", *long, "--out", str(out)]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
-        _wait_for(out / "checkpoint.npz", proc)
+        wait_for(out / "checkpoint.npz", proc)
         parts = (out / ".parts").glob("*.parquet")  # finished segments (not .part files)
         before = {f: f.stat().st_mtime_ns for f in parts}
         assert before
@@ -189,7 +162,7 @@ def test_signal_checkpoints_exits_and_resume_equals_uninterrupted(sig, code, tmp
     out = tmp_path / "run"
     cmd = [sys.executable, "-m", "granular", "simulate", *LONG, "--out", str(out)]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    _wait_for(out / "checkpoint.npz", proc)
+    wait_for(out / "checkpoint.npz", proc)
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=300)
     assert proc.returncode == code, err
@@ -424,7 +397,7 @@ def test_corrupt_checkpoint_with_resume_starts_afresh(tmp_path):
     out = tmp_path / "run"
     cmd = [sys.executable, "-m", "granular", "simulate", *LONG, "--out", str(out)]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    _wait_for(out / "checkpoint.npz", proc)
+    wait_for(out / "checkpoint.npz", proc)
     proc.kill()
     proc.wait()
     (out / "checkpoint.npz").write_bytes(b"not a checkpoint")

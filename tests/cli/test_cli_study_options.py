@@ -7,18 +7,12 @@ from __future__ import annotations
 
 import csv
 import json
-import subprocess
-import sys
 
 import pytest
+from cli_helpers import cli
 
 SMALL = ["--n-grains", "100", "--sample-every", "0.1", "--threads", "1",
          "--progress-every", "0"]  # fmt: skip
-
-
-def cli(*args, timeout=600):
-    return subprocess.run([sys.executable, "-m", "granular", *map(str, args)],
-                          capture_output=True, text=True, timeout=timeout)  # fmt: skip
 
 
 def ok(r):

@@ -9,8 +9,8 @@ import subprocess
 import sys
 import time
 
-import pyarrow.parquet as pq
 import pytest
+from cli_helpers import tables, wait_for
 
 ARGS = ["simulate", "--e", "0.5", "--nu", "0.7", "--dt", "1e-3", "--n-grains", "300",
         "--strain", "30", "--transient", "1", "--sample-every", "0.1",
@@ -21,12 +21,6 @@ def _cmd(out, *extra):
     return [sys.executable, "-m", "granular", *ARGS, "--out", str(out), *extra]
 
 
-def _tables(out):
-    return {
-        name: pq.read_table(out / f"{name}.parquet") for name in ("series", "contacts", "grains")
-    }
-
-
 @pytest.mark.skipif(not hasattr(signal, "SIGKILL"), reason="needs SIGKILL")
 def test_sigkill_then_resume_equals_uninterrupted(tmp_path):
     ref = tmp_path / "ref"
@@ -34,10 +28,7 @@ def test_sigkill_then_resume_equals_uninterrupted(tmp_path):
 
     out = tmp_path / "killed"
     proc = subprocess.Popen(_cmd(out), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    ckpt = out / "checkpoint.npz"
-    deadline = time.time() + 300
-    while not ckpt.exists() and time.time() < deadline and proc.poll() is None:
-        time.sleep(0.05)
+    wait_for(out / "checkpoint.npz", proc)
     time.sleep(0.05)  # into the next segment
     assert proc.poll() is None, "the run finished before it could be killed"
     os.kill(proc.pid, signal.SIGKILL)
@@ -55,7 +46,7 @@ def test_sigkill_then_resume_equals_uninterrupted(tmp_path):
     ref_run = json.loads((ref / "run.json").read_text())
     assert ref_run["checkpoints"] == 30 and run["checkpoints"] == 30
     assert run["resumed_from_step"] % 1000 == 0
-    a, b = _tables(ref), _tables(out)
+    a, b = tables(ref), tables(out)
     for name in a:
         assert a[name].equals(b[name]), name  # bit for bit, column by column
     assert not (out / "checkpoint.npz").exists() and not (out / ".parts").exists()
@@ -66,10 +57,7 @@ def test_resume_with_other_parameters_starts_afresh(tmp_path):
     parameters is discarded (and said so), never continued."""
     out = tmp_path / "run"
     proc = subprocess.Popen(_cmd(out), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    ckpt = out / "checkpoint.npz"
-    deadline = time.time() + 300
-    while not ckpt.exists() and time.time() < deadline and proc.poll() is None:
-        time.sleep(0.05)
+    wait_for(out / "checkpoint.npz", proc)
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
     cmd = _cmd(out, "--resume")
