@@ -76,9 +76,15 @@ def main(args) -> int:
             dt_bias=args.dt_bias,
             xi_estimator=args.xi_estimator,
         )
-        print(" ".join(map(str, paths)))
-        return 0
-    paths = make_figure(
+    else:
+        paths = _make_figure(args)
+    print(" ".join(map(str, paths)))
+    return 0
+
+
+def _make_figure(args) -> list:
+    """The figures of granular.study.figures (every one but the limit figures)."""
+    return make_figure(
         args.name,
         args.out,
         observables=args.observables,
@@ -95,5 +101,3 @@ def main(args) -> int:
         cells=args.cells,
         size=args.size,
     )
-    print(" ".join(map(str, paths)))
-    return 0

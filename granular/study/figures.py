@@ -838,6 +838,17 @@ PEER_COLUMNS = ("e", "nu", "engine", "k", "wall_s_per_strain", "observable",
 _SVE_MARKERS = "o^sDvp<>h*X"
 
 
+def _wall_time_axes(ax, ylabel: str) -> None:
+    """Log-log axes of an error against wall time per unit strain (the speed-vs-error and
+    peer panels), with readable log ticks."""
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    for axis in (ax.xaxis, ax.yaxis):
+        _readable_log_axis(axis)
+    ax.set_xlabel(r"wall time per unit strain  [s / $\dot\gamma t$]")
+    ax.set_ylabel(ylabel)
+
+
 def peer_table(path):
     """The peer's table, or the sentence its panel says instead: ``(DataFrame | None,
     message)``. No ``path``: ``(None, None)`` (no peer row). A missing file is no failure
@@ -884,12 +895,7 @@ def _peer_panel(ax, sub: pd.DataFrame, k_markers: dict) -> None:
                         [np.nan_to_num(de[i])]], color=colours[o], marker=m,
                         ms=11 if m == "*" else 6, ls="none", capsize=2, lw=0.8)  # fmt: skip
             drew = True
-    ax.set_xscale("log")
-    ax.set_yscale("log")
-    for axis in (ax.xaxis, ax.yaxis):
-        _readable_log_axis(axis)
-    ax.set_xlabel(r"wall time per unit strain  [s / $\dot\gamma t$]")
-    ax.set_ylabel(r"|deviation from the stiff limit|  (relative)  [-]")
+    _wall_time_axes(ax, r"|deviation from the stiff limit|  (relative)  [-]")
     e, nu = float(sub["e"].iloc[0]), float(sub["nu"].iloc[0])
     ax.set_title(f"soft-contact peer, e = {e:g}, nu = {nu:g}", fontsize=9)
     ax.grid(True, which="major", lw=0.3, alpha=0.5)
@@ -936,12 +942,7 @@ def fig_speed_vs_error(sve, peer=(None, None)):
                             marker=marker.get((d, t), "o"), ms=6, ls="none", capsize=2,
                             lw=0.7)  # fmt: skip
             drew = True
-        ax.set_xscale("log")
-        ax.set_yscale("log")
-        for axis in (ax.xaxis, ax.yaxis):
-            _readable_log_axis(axis)
-        ax.set_xlabel(r"wall time per unit strain  [s / $\dot\gamma t$]")
-        ax.set_ylabel(f"relative error of {lab} vs finest (dt, tol)  [-]")
+        _wall_time_axes(ax, f"relative error of {lab} vs finest (dt, tol)  [-]")
         ax.grid(True, which="major", lw=0.3, alpha=0.5)
         if not drew:
             no_data(ax, "no run with a positive error")
