@@ -34,16 +34,22 @@ import pyarrow.parquet as pq
 
 from granular.observables import force_correlation as fc
 from granular.observables import stats
+from granular.observables.reduce import largest_diameter
 from granular.study.convergence import birge
 
 
-def load_run(directory: Path):
-    """Per sampled step X, Y, D, grain forces sum |F_ij| and Lees-Edwards offsets (tables)."""
-    run = json.loads((directory / "run.json").read_text())
+def load_run(directory, dt=None, shear_rate=None):
+    """Per sampled step X, Y, D, grain forces F = sum |F_ij| and the Lees-Edwards offsets,
+    shapes (S, N) and (S,), and the box, read straight from the tables (independently of
+    granular.observables.reduce; tests/unit/test_xi.py reads its runs with it too). ``dt``
+    and ``shear_rate`` default to run.json's."""
+    run = json.loads((Path(directory) / "run.json").read_text())
     box, n, first = run["box"], run["n_grains"], run["transient_steps"]
-    dt, shear = run["params"]["dt"], run["params"].get("shear_rate") or 0.0
-    g = pq.read_table(directory / "grains.parquet", columns=["step", "i", "x", "y", "d"])
-    c = pq.read_table(directory / "contacts.parquet", columns=["step", "i", "j", "force"])
+    dt = run["params"]["dt"] if dt is None else dt
+    if shear_rate is None:
+        shear_rate = run["params"].get("shear_rate") or 0.0
+    g = pq.read_table(Path(directory) / "grains.parquet", columns=["step", "i", "x", "y", "d"])
+    c = pq.read_table(Path(directory) / "contacts.parquet", columns=["step", "i", "j", "force"])
     g, c = g.to_pandas(), c.to_pandas()
     g = g[g.step >= first].sort_values(["step", "i"])
     steps = np.unique(g.step.to_numpy())
@@ -55,8 +61,8 @@ def load_run(directory: Path):
     F = np.zeros(S * n)
     np.add.at(F, loc * n + c.i.to_numpy(), w)
     np.add.at(F, loc * n + c.j.to_numpy(), w)
-    d_max = 1.02 * (1.0 + float(run["params"].get("polydispersity", 0.2) or 0.0))
-    return X, Y, D, F.reshape(S, n), np.mod(shear * box * steps * dt, box), box, d_max
+    deltas = np.mod(shear_rate * box * steps * dt, box)
+    return X, Y, D, F.reshape(S, n), deltas, box
 
 
 def sums(directory: Path, cache: Path):
@@ -64,7 +70,8 @@ def sums(directory: Path, cache: Path):
     if out.exists():
         z = np.load(out)
         return {k: z[k] for k in z.files}
-    X, Y, D, F, deltas, box, d_max = load_run(directory)
+    X, Y, D, F, deltas, box = load_run(directory)
+    d_max = largest_diameter(json.loads((directory / "run.json").read_text())["params"])
     res = {}
     for name, width in (("std", 1.0), ("half", 0.5)):
         e = fc.shell_edges(box, d_max, width=width)

@@ -267,6 +267,13 @@ def iter_step_chunks(contacts_pf, grains_pf, paths, first_step, streams=None):
 # ----------------------------------------------------------------------------- sampled steps
 
 
+def largest_diameter(params: dict) -> float:
+    """An upper bound of a run's largest grain diameter [mean diameter d]: diameters drawn on
+    [1 - p, 1 + p] (p the polydispersity of ``params``, run.json's) and rescaled to mean 1,
+    with a 2 % margin for the rescaling. Sets the reach of the force-correlation shells."""
+    return 1.02 * (1.0 + float(params.get("polydispersity", 0.2) or 0.0))
+
+
 def _sampled_sums(tables, paths, run, series, warnings):
     """Per-sampled-step sums of every sampled observable, concatenated over all chunks."""
     N = int(run["n_grains"])
@@ -277,8 +284,7 @@ def _sampled_sums(tables, paths, run, series, warnings):
     dt = float(run["params"]["dt"])
     mass_mean = float(run["mass_mean"])
     theta_edges = fabric.angular_bins(N_THETA_BINS)
-    # largest diameter: mean 1 rescaled from [1 - p, 1 + p]; 2 % margin for the rescaling
-    d_max = 1.02 * (1.0 + float(run["params"].get("polydispersity", 0.2) or 0.0))
+    d_max = largest_diameter(run["params"])
     redges = forces.shell_edges(box, d_max=d_max)
     fedges = forces.force_bins()
     forces_kept: list | None = []  # each chunk's F, binned once <F> is known (after the loop)

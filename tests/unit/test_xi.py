@@ -6,43 +6,19 @@ import subprocess
 import sys
 
 import numpy as np
-import pyarrow.parquet as pq
 import pytest
 
+from benchmarks.xi_seed_consistency import load_run  # the tables, read without reduce
 from granular.observables import force_correlation as fc
+from granular.observables.reduce import largest_diameter
 
-D_MAX = 1.02 * 1.2  # the reduction's bound on the diameter (polydispersity 0.2)
+D_MAX = largest_diameter({"polydispersity": 0.2})  # the reduction's bound on the diameter
 
 
 def simulate(out, *args):
     cmd = [sys.executable, "-m", "granular", "simulate", "--out", str(out), "--n-grains", "1000"]
     subprocess.run(cmd + [str(a) for a in args], check=True, capture_output=True)
     return out
-
-
-def load_run(directory, dt, shear_rate):
-    """Per sampled step X, Y, D, grain forces F = sum |F_ij| and the Lees-Edwards offsets,
-    read straight from the tables (independently of granular.observables.reduce)."""
-    import json
-
-    run = json.loads((directory / "run.json").read_text())
-    box, n, first = run["box"], run["n_grains"], run["transient_steps"]
-    g = pq.read_table(directory / "grains.parquet", columns=["step", "i", "x", "y", "d"])
-    c = pq.read_table(directory / "contacts.parquet", columns=["step", "i", "j", "force"])
-    g = g.to_pandas()
-    c = c.to_pandas()
-    g = g[g.step >= first].sort_values(["step", "i"])
-    steps = np.unique(g.step.to_numpy())
-    S = steps.size
-    X, Y, D = (g[k].to_numpy().reshape(S, n) for k in ("x", "y", "d"))
-    c = c[c.step >= first]
-    loc = np.searchsorted(steps, c.step.to_numpy())
-    w = np.abs(c.force.to_numpy())
-    F = np.zeros(S * n)
-    np.add.at(F, loc * n + c.i.to_numpy(), w)
-    np.add.at(F, loc * n + c.j.to_numpy(), w)
-    deltas = np.mod(shear_rate * box * steps * dt, box)
-    return X, Y, D, F.reshape(S, n), deltas, box
 
 
 @pytest.fixture(scope="module")
