@@ -55,7 +55,7 @@ from granular.sim.engine import Engine
 from granular.sim.packing import box_side, diameters, initial_velocities, random_packing
 from granular.sim.params import MAX_STEP_DISPLACEMENT, RunParams, load_scene
 from granular.sim.progress import DEFAULT_EVERY, Progress
-from granular.tables import TableWriter, file_metadata, iter_batches, to_numpy
+from granular.tables import TableWriter, file_metadata, iter_batches, read_columns
 
 CHUNK_MAX = 2000  # longest compiled chunk between returns to Python (progress, checks)
 # this many consecutive steps without a converged solve stop the run
@@ -174,13 +174,10 @@ def _relative_errors(p_s, s_s) -> tuple[float, float, bool]:
 
 def _steady_series(parts: Path, nseg: int, first_step: int):
     """p_s and s_s per step from the finished segments (to resume an adaptive run)."""
-    import pyarrow.parquet as pq
-
     cols = ["step", "sigma_s_xx", "sigma_s_yy", "sigma_s_xy"]
     p_s, s_s = [], []
     for k in range(nseg):
-        t = pq.read_table(parts / f"series.{k:05d}.parquet", columns=cols)
-        t = {c: to_numpy(t.column(c)) for c in cols}  # (no pandas: granular.tables.to_numpy)
+        t = read_columns(parts / f"series.{k:05d}.parquet", "series", cols)
         keep = t["step"] >= first_step
         p_s.append(0.5 * (t["sigma_s_xx"][keep] + t["sigma_s_yy"][keep]))
         s_s.append(-t["sigma_s_xy"][keep])

@@ -66,3 +66,29 @@ def test_resume_with_other_parameters_starts_afresh(tmp_path):
     assert r.returncode == 0 and "other parameters was discarded" in r.stderr
     run = json.loads((out / "run.json").read_text())
     assert run["resumed_from_step"] is None and run["params"]["seed"] == 5
+
+
+@pytest.mark.skipif(not hasattr(signal, "SIGKILL"), reason="needs SIGKILL")
+def test_target_error_run_killed_and_resumed_stops_where_the_uninterrupted_one_does(tmp_path):
+    """--target-error reads the finished segments' p^s and s^s back on --resume (their block
+    errors decide the stop): a killed and resumed run stops at the same step, with the same
+    errors and tables, as the uninterrupted one."""
+    extra = ("--target-error", "0.05", "--min-strain", "3")
+    ref = tmp_path / "ref"
+    subprocess.run(_cmd(ref, *extra), check=True, capture_output=True, timeout=600)
+    out = tmp_path / "killed"
+    proc = subprocess.Popen(_cmd(out, *extra), stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)  # fmt: skip
+    wait_for(out / "checkpoint.npz", proc)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    r = subprocess.run(_cmd(out, *extra, "--resume"), capture_output=True, text=True,
+                       timeout=600)  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    a, b = (json.loads((d / "run.json").read_text()) for d in (ref, out))
+    assert b["resumed_from_step"] > 0
+    assert a["stopped_early"] is not None and b["stopped_early"] == a["stopped_early"]
+    assert b["steps"] == a["steps"] < 31_000  # stopped before the 30 strain (+1 transient)
+    ta, tb = tables(ref), tables(out)
+    for name in ta:
+        assert ta[name].equals(tb[name]), name
