@@ -129,3 +129,14 @@ def test_plot_draws_from_collected_tables(collected, tmp_path, name, extra):
            "--equilibrium", t / "eq.csv", *extra, "--out", png))  # fmt: skip
     assert png.stat().st_size > 10_000  # a drawn figure, not an empty canvas
     assert png.with_suffix(".pdf").is_file()
+
+
+@pytest.mark.parametrize("name", ["polar", "deflection"])
+def test_plot_draws_from_reduced_cells(tiny_study, tmp_path, name):
+    """`plot polar --cell DIR` and `plot deflection --cells DIR...` read a reduced cell's
+    observables.distributions.json (C(theta), F_bc(theta); P_C(x))."""
+    root, eq, cells = tiny_study
+    where = ["--cell", cells[0]] if name == "polar" else ["--cells", *cells]
+    png = tmp_path / f"{name}.png"
+    ok(cli("plot", name, *where, "--out", png))
+    assert png.stat().st_size > 10_000 and png.with_suffix(".pdf").is_file()

@@ -105,13 +105,17 @@ def test_tiny_replay_then_summary_and_advice(tmp_path):
     steps_csv = tmp_path / "steps.csv"
     r = run("--cells", "0,0.7", "0.5,0.3", "--n-grains", "100", "--steps", "2", "--every", "10",
             "--transient", "0.3", "--tols", "1e-2", "1e-6", "--batches", "1", "--batch-s",
-            "0.001", "--out-steps", str(steps_csv))  # fmt: skip
+            "0.001", "--seed", "3", "--run-tol", "1e-5",
+            "--out-steps", str(steps_csv))  # fmt: skip
     assert r.returncode == 0, r.stderr[-3000:]
     steps = pd.read_csv(steps_csv)
     assert list(steps.columns) == tr.STEP_COLUMNS and len(steps) == 2 * 2 * 2
+    # the recording run's tolerance reaches every recorded step (dt: its default, 1e-3)
+    assert (steps["run_tol"] == 1e-5).all() and (steps["dt"] == 1e-3).all()
     meta = json.loads(steps_csv.with_suffix(".json").read_text())
     assert meta["version"] == granular.__version__ and meta["threads"] >= 1
     assert meta["params"]["steps"] == 2 and meta["params"]["cells"] == [[0.0, 0.7], [0.5, 0.3]]
+    assert meta["params"]["seed"] == 3 and meta["params"]["run_tol"] == 1e-5
     assert meta["cpu_s"] > 0 and len(meta["own_error"]) == 2
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temporaries
 
