@@ -67,23 +67,26 @@ def _unlink_quietly(path: Path) -> None:
 
 
 def write_json_files(files: dict) -> None:
-    """Write several JSON files all or none: each to a temporary file first, then all are
-    renamed into place. On failure (UserError, one line) no temporary file is left."""
+    """Write several JSON files: each to a temporary file first, then all are renamed into
+    place, so a failure while writing (a full disk) replaces none of them. On failure
+    (UserError, one line naming the output file, not its temporary) no temporary file is
+    left."""
     tmps = {}
+    current = next(iter(files), "")
     try:
         for path, data in files.items():
-            path = Path(path)
+            current = path = Path(path)
             tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
             tmps[path] = tmp
             tmp.write_text(json.dumps(_jsonable(data), indent=1, allow_nan=False) + "\n")
         for path, tmp in tmps.items():
+            current = path
             os.replace(tmp, path)
     except OSError as exc:
         for tmp in tmps.values():
             _unlink_quietly(tmp)
-        bad = exc.filename or next(iter(files))
         raise UserError(
-            f"cannot write {str(bad)!r} ({exc.strerror or type(exc).__name__})"
+            f"cannot write {str(current)!r} ({exc.strerror or type(exc).__name__})"
         ) from None
 
 

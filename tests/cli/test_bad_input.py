@@ -388,7 +388,8 @@ def test_read_only_out(small_fs, two_runs):
     subprocess.run(["mount", "-o", "remount,ro", str(small_fs)], check=True)
     one_line_error(cli("simulate", *Q, "--out", small_fs / "new"), 2, "not writable")
     r = cli("reduce", cell, timeout=600)  # reduce --out on a read-only filesystem
-    one_line_error(r, 2, "cannot write", "read-only")
+    line = one_line_error(r, 2, "cannot write", "read-only")
+    assert "observables.json'" in line and ".tmp" not in line  # the output, not its temporary
 
 
 def test_corrupt_checkpoint_with_resume_starts_afresh(tmp_path):
