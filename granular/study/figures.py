@@ -27,6 +27,8 @@ import pandas as pd  # noqa: E402
 
 from granular.contracts import ESTIMATORS, FIGURES, XI_FIGURES  # noqa: E402
 from granular.errors import UserError  # noqa: E402
+from granular.study.tables_io import column as col  # noqa: E402
+from granular.study.tables_io import float_or_nan as _num  # noqa: E402
 
 PHI_PAPER = 0.83  # the paper's Phi for all (e, nu)
 CV_UNCORRELATED = -0.25  # collision-weighted C_v of uncorrelated Maxwellian velocities
@@ -61,13 +63,6 @@ def read_table(path, what: str) -> pd.DataFrame:
         return pd.read_csv(path)
     except Exception as exc:  # pandas raises several types
         raise UserError(f"{str(path)!r} is not a readable CSV ({type(exc).__name__})") from None
-
-
-def col(df: pd.DataFrame, name: str) -> np.ndarray:
-    """Column as float array; all-NaN if the table lacks it."""
-    if name in df.columns:
-        return pd.to_numeric(df[name], errors="coerce").to_numpy(dtype=float)
-    return np.full(len(df), np.nan)
 
 
 def finest_dt(df: pd.DataFrame) -> pd.DataFrame:
@@ -339,13 +334,6 @@ def _cell_params(cell: Path) -> dict:
         except json.JSONDecodeError:
             return {}
     return {}
-
-
-def _num(v) -> float:
-    try:
-        return float(v)
-    except (TypeError, ValueError):
-        return math.nan
 
 
 def fourier_fit(edges, y, weights, harmonics=(2,)) -> np.ndarray:

@@ -35,7 +35,8 @@ import pandas as pd
 from granular.contracts import RHS_PARTS, XI_HEADLINE
 from granular.errors import UserError
 from granular.study.convergence import BIAS_OBSERVABLES, limit_and_finest
-from granular.study.figures import col, e_colours, no_data, read_table, save
+from granular.study.figures import e_colours, no_data, read_table, save
+from granular.study.tables_io import column as col
 from granular.study.tables_io import largest_enough
 
 LIMIT_FIGURES = ("collapse_limit", "network_limit", "dt_bias")

@@ -29,7 +29,8 @@ def fig_tolerance_replay(table: pd.DataFrame, advice: pd.DataFrame | None = None
     table of the largest enough dt and tol per regime."""
     import matplotlib.pyplot as plt
 
-    from granular.study.figures import _readable_log_axis, col
+    from granular.study.figures import _readable_log_axis
+    from granular.study.tables_io import column as col
 
     fig = plt.figure(figsize=(18, 8.6), constrained_layout=True)
     gs = fig.add_gridspec(1, 4, width_ratios=[1, 1, 1, 1.25])

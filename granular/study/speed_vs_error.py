@@ -31,6 +31,7 @@ import numpy as np
 import pandas as pd
 
 from granular.errors import UserError
+from granular.study.tables_io import float_or_nan as _f
 from granular.study.tables_io import largest_enough
 
 QUANTITIES = ("p_s", "s_s", "z")
@@ -44,13 +45,6 @@ for _q in QUANTITIES:
 COLUMNS.append("path")
 
 _PATH_KEYS = re.compile(r"(e|nu|dt|tol)=([-+0-9.eE]+)")
-
-
-def _f(v) -> float:
-    try:
-        return math.nan if v is None else float(v)
-    except (TypeError, ValueError):
-        return math.nan
 
 
 def _load(path: Path, name: str) -> dict:
