@@ -55,6 +55,15 @@ def _in(region: dict, e: float, nu: float) -> bool:
     ) <= nu <= region.get("nu_max", 1)
 
 
+def _default(name: str):
+    """The default of the ``granular simulate`` option ``name`` (RunParams owns it)."""
+    from dataclasses import fields
+
+    from granular.sim.params import RunParams
+
+    return next(f.default for f in fields(RunParams) if f.name == name)
+
+
 class Plan:
     """The runs of a workflow config (a dict as validated against
     ``workflow/schemas/config.schema.yaml``), as canonical path strings."""
@@ -202,8 +211,8 @@ class Plan:
             least = most
         else:
             # the stop is checked at checkpoints (every checkpoint_every strain, the
-            # engine's default 5) once min_strain is averaged
-            every = 5.0
+            # engine's default: the workflow does not set it) once min_strain is averaged
+            every = _default("checkpoint_every")
             first = math.ceil((rl["transient"] + rl["min_strain"]) / every - 1e-9) * every
             least = self.expected_minutes(nu, dt, min(first, rl["strain"]))
         return least + self.overhead_min, most + self.overhead_min
