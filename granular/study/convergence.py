@@ -87,7 +87,7 @@ from granular.errors import UserError
 from granular.observables import stats
 from granular.study.collect import collapse_table, read_observables
 from granular.study.tables_io import column as _num
-from granular.study.tables_io import load_json_object, parse_cells
+from granular.study.tables_io import load_json_object, nearest_cell, parse_cells
 
 # Every observable a figure draws (stress figures, anisotropy, network, collapse with each
 # estimator's closed-form rhs, speed vs error), and z_tau, z of the contacts that lasted
@@ -627,8 +627,7 @@ def dt_bias_table(points: pd.DataFrame, cells=None, observables=BIAS_OBSERVABLES
     else:
         chosen = []
         for e, nu in cells:
-            d = (have[:, 0] - float(e)) ** 2 + (have[:, 1] - float(nu)) ** 2
-            c = tuple(have[int(np.argmin(d))])
+            c = nearest_cell(have, e, nu)
             if c not in chosen:
                 chosen.append(c)
     rows = []

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from granular.study.tables_io import largest_enough
+from granular.study.tables_io import CELL_MATCH, largest_enough, nearest_cell
 
 #: tolerances replayed (issue 16: 1e-2 ... 1e-8)
 TOLS = (1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8)
@@ -101,7 +101,7 @@ def _nearest(values: np.ndarray, target: float) -> float:
     return float(values[int(np.argmin(np.abs(values - target)))])
 
 
-def study_errors(points: pd.DataFrame, cells, dt: float, match: float = 0.02) -> dict:
+def study_errors(points: pd.DataFrame, cells, dt: float, match: float = CELL_MATCH) -> dict:
     """Per cell, ``(rel. error of p^s, rel. error of s^s, source)`` of one default run
     from a ``convergence_points.csv`` table (module docstring: ``err_one_run / |value|``,
     seed-scaled), at the nearest study cell (at most ``match`` away in e and nu) and the
@@ -111,10 +111,10 @@ def study_errors(points: pd.DataFrame, cells, dt: float, match: float = 0.02) ->
         return out
     have = points[["e", "nu"]].drop_duplicates().to_numpy(float)
     for e, nu in cells:
-        d2 = (have[:, 0] - e) ** 2 + (have[:, 1] - nu) ** 2
-        if d2.min() > match**2:
+        near = nearest_cell(have, e, nu, match)
+        if near is None:
             continue
-        ce, cnu = have[int(np.argmin(d2))]
+        ce, cnu = near
         cell = points[np.isclose(points["e"], ce) & np.isclose(points["nu"], cnu)]
         errs = []
         for key in ("p_s", "s_s"):

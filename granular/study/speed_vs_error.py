@@ -31,8 +31,8 @@ import numpy as np
 import pandas as pd
 
 from granular.errors import UserError
+from granular.study.tables_io import CELL_MATCH, largest_enough, nearest_cell
 from granular.study.tables_io import float_or_nan as _f
-from granular.study.tables_io import largest_enough
 
 QUANTITIES = ("p_s", "s_s", "z")
 COLUMNS = [
@@ -129,8 +129,6 @@ def speed_vs_error_table(dirs) -> pd.DataFrame:
 #: the regimes of the advice (config ``speed_vs_error.cells``; the same three cells as the
 #: tolerance replay and the dt-bias table)
 REGIMES = {(0.5, 0.3): "dilute", (0.5, 0.7): "dense", (0.0, 0.79): "near jamming"}
-#: the largest distance in (e, nu) at which a replayed cell stands for a study cell
-CELL_MATCH = 0.02
 ADVICE_COLUMNS = [
     "regime", "e", "nu", "dt_values", "dt_enough", "dt_enough_p_s", "dt_enough_s_s",
     "dt_enough_z", "dt_enough_lhs_p", "dt_not_excluded", "dt_rel_err_p_s", "dt_rel_err_s_s",
@@ -194,9 +192,9 @@ def advice_table(dt_bias: pd.DataFrame, tol_table: pd.DataFrame) -> pd.DataFrame
             row[f"dt_rel_err_{q}"] = float(sub["rel_err_one_run"].iloc[0]) if len(sub) else math.nan
         row.update({k: math.nan for k in ADVICE_COLUMNS if k.startswith("tol_")})
         row["tol_values"], row["err_source"] = "", ""
-        d2 = (have[:, 0] - e) ** 2 + (have[:, 1] - nu) ** 2 if have is not None else None
-        if d2 is not None and d2.min() <= CELL_MATCH**2:  # a replay of this cell
-            te, tnu = have[int(np.argmin(d2))]
+        near = nearest_cell(have, e, nu, CELL_MATCH) if have is not None else None
+        if near is not None:  # a replay of this cell
+            te, tnu = near
             g = tol_table[(tol_table["e"] == te) & (tol_table["nu"] == tnu)].sort_values("tol")
             row["tol_values"] = ";".join(f"{t:g}" for t in g["tol"])
             row["tol_enough"] = largest_enough(g["tol"], g["enough"])

@@ -64,6 +64,22 @@ def largest_enough(values, enough) -> float:
     return float(v[n - 1]) if n else math.nan
 
 
+#: the largest distance in (e, nu) at which one table's cell stands for another's (a replayed
+#: cell for a study cell: the speed-vs-error tables)
+CELL_MATCH = 0.02
+
+
+def nearest_cell(have, e: float, nu: float, match: float = math.inf):
+    """The row ``(e, nu)`` of ``have`` (shape (n, 2)) nearest to ``(e, nu)`` in the plane,
+    or None when ``have`` is empty or the nearest is farther than ``match``."""
+    have = np.asarray(have, float).reshape(-1, 2)
+    if not len(have):
+        return None
+    d2 = (have[:, 0] - float(e)) ** 2 + (have[:, 1] - float(nu)) ** 2
+    k = int(np.argmin(d2))
+    return tuple(have[k]) if d2[k] <= match**2 else None
+
+
 def parse_cells(specs, flag: str = "--cells") -> list[tuple[float, float]]:
     """``["0.5,0.7", ...]`` -> ``[(0.5, 0.7), ...]`` (the ``E,NU`` cell syntax of the command
     line); :class:`UserError` naming ``flag`` and the bad entry. Ranges are the caller's."""
