@@ -61,12 +61,35 @@ def read_benchmark(path: Path) -> tuple[float, float]:
     return wall, cpu
 
 
-def stale(f: Path) -> bool:
-    """Whether benchmark file ``f`` is a leftover of an older layout of its rule's jobs: a
-    per-run file ``.../e=E/nu=NU/dt=DT.tsv`` next to a per-cell ``.../e=E/nu=NU.tsv`` (since
-    issue 10.4 one reduce job reduces all dt of a cell) that is newer than it, or the other
-    way round. Snakemake never deletes such files, and counting both would count the
-    reductions of a cell twice."""
+# the reduce rules of earlier layouts, each now part of the one job per nu
+# (benchmarks/reduce/nu=NU.tsv) or per (N, nu) (benchmarks/size_reduce/N=N/nu=NU.tsv)
+PER_NU = {"reduce": "reduce", "reduce_seed": "reduce", "reduce_sweep": "reduce",
+          "reduce_equilibrium": "reduce", "reduce_equilibrium_dt": "reduce",
+          "size_reduce": "size_reduce", "size_reduce_equilibrium": "size_reduce"}  # fmt: skip
+
+
+def _per_nu_file(f: Path, root: Path) -> Path | None:
+    """The one-job-per-nu benchmark file that replaced reduce benchmark file ``f`` (under
+    ``root`` = results/benchmarks), or None (``f`` is that file, or not a reduction)."""
+    parts = f.relative_to(root).parts
+    nu = next((x.removesuffix(".tsv") for x in parts if x.startswith("nu=")), None)
+    if parts[0] not in PER_NU or nu is None:
+        return None
+    n = [x for x in parts if x.startswith("N=")][:1] if PER_NU[parts[0]] == "size_reduce" else []
+    g = root.joinpath(PER_NU[parts[0]], *n, f"{nu}.tsv")
+    return None if g == f else g
+
+
+def stale(f: Path, root: Path | None = None) -> bool:
+    """Whether benchmark file ``f`` is a leftover of an older layout of its rule's jobs:
+    a reduce file of one run or one cell (``.../e=E/nu=NU/dt=DT.tsv``, ``.../e=E/nu=NU.tsv``,
+    ``reduce_seed/...``) older than the file of the one reduce job per nu that now does its
+    work (``reduce/nu=NU.tsv``; ``root``: results/benchmarks), or a per-run file next to a
+    newer per-cell one, or the other way round. Snakemake never deletes such files, and
+    counting both would count the reductions of a run twice."""
+    g = _per_nu_file(f, root) if root is not None else None
+    if g is not None and g.is_file() and g.stat().st_mtime > f.stat().st_mtime:
+        return True
     cell = f.parent.parent / (f.parent.name + ".tsv")  # f per run: its cell's file
     if cell.is_file() and cell.stat().st_mtime > f.stat().st_mtime:
         return True
@@ -84,7 +107,7 @@ def stage_totals(results: Path) -> dict[str, dict[str, float]]:
     n_stale = 0
     unknown: set[str] = set()
     for f in sorted((results / "benchmarks").rglob("*.tsv")):
-        if stale(f):
+        if stale(f, results / "benchmarks"):
             n_stale += 1
             continue
         rule = f.relative_to(results / "benchmarks").parts[0]

@@ -6,10 +6,15 @@ Reads DIR/run.json and DIR/{series,contacts,grains}.parquet and writes every obs
 its standard error (key + "_err") to FILE (default DIR/observables.json), NaN as null.
 Histograms for the figures (C(theta), F_bc(theta), P(f), C(r)) go next to it, in
 FILE with the suffix ".distributions.json". For a sheared cell, EQDIR is the reduced elastic
-equilibrium run at the same nu (reduce it first): it gives chi(nu) and xi_el. Several DIRs
-(e.g. the dt of one cell, all at the nu of EQDIR) are reduced one after the other in one
-process, each to its own DIR/observables.json (no --out), which spares the start-up of one
-process per run (about 0.7 s of CPU); the outputs equal those of one call per DIR.
+equilibrium run at the same nu: it gives chi(nu) and xi_el.
+
+Several DIRs (e.g. every run at one nu: its elastic runs, its cells, their seeds) are reduced
+one after the other in one process, each to its own DIR/observables.json (no --out), which
+spares the start-up of one process per run (about 0.8 s of CPU); the outputs equal those of
+one call per DIR. Among several DIRs, --equilibrium applies to the sheared runs; the elastic
+runs are reduced without it, and before the sheared ones, so EQDIR may itself be one of the
+DIRs (reduced first, then read). With no sheared run among the DIRs, --equilibrium is an
+error.
 """
 
 from __future__ import annotations
@@ -103,7 +108,8 @@ def main(args) -> int:
     from granular.numba_start import import_numba
 
     import_numba()  # before any kernel loads: numba without scipy.linalg (start-up)
-    from granular.observables.reduce import reduce_cell  # numba kernels compile on first use only
+    # numba kernels compile on first use only
+    from granular.observables.reduce import read_run, reduce_cell
 
     dirs = [Path(d) for d in args.dir]
     if args.out and len(dirs) > 1:
@@ -112,8 +118,18 @@ def main(args) -> int:
             "DIR/observables.json"
         )
     outs = [_checked_out(d, args.out) for d in dirs]  # every DIR before any work
-    for cell, out in zip(dirs, outs, strict=True):
-        obs, dists = reduce_cell(cell, args.equilibrium)
+    sheared = [read_run(d)["mode"] == "shear" for d in dirs]  # run.json only: cheap
+    if args.equilibrium is not None and len(dirs) > 1 and not any(sheared):
+        raise UserError(
+            "--equilibrium applies to sheared runs, and none of the DIRs is one; "
+            "leave it out to reduce elastic runs"
+        )
+    # the elastic runs first (stable order): EQDIR may be among them
+    order = sorted(range(len(dirs)), key=lambda k: sheared[k])
+    for k in order:
+        cell, out = dirs[k], outs[k]
+        eq = args.equilibrium if sheared[k] or len(dirs) == 1 else None
+        obs, dists = reduce_cell(cell, eq)
         write_json_files({distributions_path(out): dists, out: obs})
         # the warnings observables.json records, one line each on stderr too
         where = f" {cell}" if len(dirs) > 1 else ""

@@ -18,8 +18,8 @@
 #       a time-out asks for twice as long);
 #     mem_mb = resources.mem_mb_base + 0.01 * n_grains;
 #     cpus_per_task = the rule's threads (config `threads`; set-threads below wins).
-#   reduce_cell_<k> (one per (e, nu)), reduce_equilibrium, reduce_sweep (one SLURM job each): 30 min, the same mem_mb,
-#     1 cpu.
+#   reduce_nu_<k> (one job per nu: every run at that nu) and size_reduce_<k> (one per
+#     (N, nu) of the N series): 30 min, the same mem_mb, 1 cpu.
 #   collect, speed_vs_error_table, figure_* are `localrules` (workflow/Snakefile): they run
 #     on the submitting node, on at most `local-cores` cores, and only read small tables.
 # The numbers are in config/config.yaml (section `resources`); override them per rule with

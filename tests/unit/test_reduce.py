@@ -327,3 +327,30 @@ def test_several_dirs_bad_input_is_one_line_and_writes_nothing(cells, tmp_path):
     r = _granular("reduce", str(a), str(tmp_path / "missing"))
     assert r.returncode == 2 and "missing" in r.stderr and "Traceback" not in r.stderr
     assert not (a / "observables.json").exists() and not list(tmp_path.rglob("*.tmp"))
+
+
+def test_elastic_and_sheared_dirs_in_one_process(cells, tmp_path):
+    """`granular reduce A EQ --equilibrium EQ` (the workflow's one job per nu) reduces the
+    elastic EQ first, without --equilibrium, then A against it: the same bytes as
+    `granular reduce EQ` followed by `granular reduce A --equilibrium EQ`."""
+    import shutil
+
+    one, many = tmp_path / "one", tmp_path / "many"
+    for base in (one, many):
+        shutil.copytree(cells / "eq", base / "eq", ignore=shutil.ignore_patterns("obs*"))
+        shutil.copytree(cells / "shear", base / "a", ignore=shutil.ignore_patterns("obs*"))
+    assert _granular("reduce", str(one / "eq")).returncode == 0
+    r = _granular("reduce", str(one / "a"), "--equilibrium", str(one / "eq"))
+    assert r.returncode == 0, r.stderr
+    # EQ listed after the sheared run that needs it
+    r = _granular("reduce", str(many / "a"), str(many / "eq"), "--equilibrium", str(many / "eq"))
+    assert r.returncode == 0, r.stderr
+    for name in ("eq", "a"):
+        for f in ("observables.json", "observables.distributions.json"):
+            assert (many / name / f).read_bytes() == (one / name / f).read_bytes(), (name, f)
+    # elastic runs only, with --equilibrium: a one-line error before any work
+    e2 = tmp_path / "e2"
+    shutil.copytree(cells / "eq", e2, ignore=shutil.ignore_patterns("obs*"))
+    r = _granular("reduce", str(e2), str(many / "eq"), "--equilibrium", str(many / "eq"))
+    assert r.returncode == 2 and "none of the DIRs is one" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and not (e2 / "observables.json").exists()

@@ -154,10 +154,10 @@ def test_tiny_study_on_slurm_equals_local(cluster, tmp_path):
         "simulate_seed": 2,  # TINY: 2 seeds at the finest dt of the dense cells (issue 12)
         "equilibrate": 2,
         "simulate_sweep": 3,
-        "reduce_cell_0": 4,  # 4 cells (e, nu), each job reducing the cell's 2 dt (issue 10.4)
-        "reduce_seed": 2,
-        "reduce_equilibrium": 2,
-        "reduce_sweep": 3,
+        # one job per nu (2) reduces every run at that nu in one process (issue 10.4): its
+        # equilibrium run, cells, seeds and sweep runs
+        "reduce_nu_0": 1,
+        "reduce_nu_1": 1,
         "tolerance_replay": 1,  # issue 16: the replay of recorded steps (its table is local)
     }, counts  # collect, the sweep table and the figures are local rules
     assert all(j["state"] == "COMPLETED" for j in jobs), jobs
@@ -166,7 +166,7 @@ def test_tiny_study_on_slurm_equals_local(cluster, tmp_path):
         assert {(j["time"], j["mem"], j["cpus"]) for j in by_rule[rule]} == {
             ("10:00", "4001M", "1")
         }, by_rule[rule]
-    assert {j["time"] for j in by_rule["reduce_cell_0"]} == {"30:00"}
+    assert {j["time"] for j in by_rule["reduce_nu_0"]} == {"30:00"}
     logs = remote / ".snakemake" / "slurm_logs"
     assert len(list((logs / "rule_simulate").rglob("*.log"))) == 8
 

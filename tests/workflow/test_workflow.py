@@ -122,8 +122,8 @@ def test_default_target_is_the_study(tmp_path):
     r = snakemake(wd, "-n", "-j2")
     assert r.returncode == 0, r.stderr + r.stdout
     out = r.stdout + r.stderr
-    # reduce_cell_<k>: the cells of one dt ladder, all dt of a cell in one job (issue 10.4)
-    for rule in ("simulate", "equilibrate", "reduce_cell_0", "collect", "figure", "default"):
+    # reduce_nu_<k>: every run at one nu in one job (issue 10.4), one rule per layout of runs
+    for rule in ("simulate", "equilibrate", "reduce_nu_0", "collect", "figure", "default"):
         assert f"\n{rule} " in out or f"\n{rule}  " in out, rule
     # 6 e x 14 nu x 3 dt sheared cells, 2 further seeds at the finest dt of the 7 dense nu
     # (0.7 ... 0.8), an equilibrium run per nu, the N series (N = 1000 and 4000 at four
@@ -135,9 +135,12 @@ def test_default_target_is_the_study(tmp_path):
     assert counts.get("simulate") == str(6 * 14 * 3)
     assert counts.get("simulate_seed") == str(6 * 7 * 2)
     assert counts.get("equilibrate") == "14"
-    # the elastic runs again at three dt (equilibrium_dt), each reduced
+    # the elastic runs again at three dt (equilibrium_dt)
     # (dt = 0.002 is the equilibrium runs' own: they are its points, not run twice)
-    assert counts.get("equilibrate_dt") == counts.get("reduce_equilibrium_dt") == str(14 * 2)
+    assert counts.get("equilibrate_dt") == str(14 * 2)
+    # one reduce job per nu (reduce_nu_<k>) and per (N, nu) of the N series (size_reduce_<k>)
+    assert sum(int(v) for k, v in counts.items() if k.startswith("reduce_nu_")) == 14
+    assert sum(int(v) for k, v in counts.items() if k.startswith("size_reduce_")) == 2 * 4
     assert counts.get("size_simulate") == str(4 * 2)
     assert counts.get("convergence") == "1"
 
@@ -270,7 +273,7 @@ def test_equilibrium_time_step_series_is_planned_and_switched_off(tmp_path):
     assert r.returncode == 0, (r.stdout + r.stderr)[-2000:]
     out = r.stdout + r.stderr
     counts = _job_counts(out)
-    assert counts.get("equilibrate_dt") == counts.get("reduce_equilibrium_dt") == "6"
+    assert counts.get("equilibrate_dt") == "6"
     assert counts.get("equilibrate") == "3"
     assert "results/quick/equilibrium_dt/nu=0.79/dt=0.001/observables.json" in out
     (wd / "off.yaml").write_text("equilibrium_dt: {enabled: false}\n")
@@ -278,6 +281,39 @@ def test_equilibrium_time_step_series_is_planned_and_switched_off(tmp_path):
     assert r.returncode == 0, (r.stdout + r.stderr)[-2000:]
     counts = _job_counts(r.stdout + r.stderr)
     assert "equilibrate_dt" not in counts and counts.get("equilibrate") == "3"
+
+
+@needs_snakemake
+def test_every_run_is_reduced_once_in_one_job_per_nu(tmp_path):
+    """Issue 10.4: the quick config's plan reduces every run it simulates exactly once, each
+    nu's runs in one `granular reduce` (its elastic runs first in the list, the sheared ones
+    against that nu's equilibrium run), so a reduce's start-up is paid once per nu."""
+    wd = workdir(tmp_path)
+    r = snakemake(wd, "-n", "-p", "-j2", "--configfile", "config/quick.yaml")
+    assert r.returncode == 0, (r.stdout + r.stderr)[-2000:]
+    out = r.stdout + r.stderr
+    simulated, reduced = [], []
+    for line in out.splitlines():
+        words = line.split()
+        if "granular" not in words:
+            continue
+        cmd = words[words.index("granular") + 1]
+        if cmd == "simulate":
+            simulated.append(words[words.index("--out") + 1])
+        elif cmd == "reduce":
+            args = words[words.index("reduce") + 1 : words.index(">")]
+            eq = args[args.index("--equilibrium") + 1] if "--equilibrium" in args else None
+            dirs = args[: args.index("--equilibrium")] if eq else args
+            nus = {d.split("nu=")[1].split("/")[0] for d in dirs}
+            assert len(nus) == 1, dirs  # one nu per job
+            if eq is not None:
+                assert eq in dirs and "/equilibrium/" in eq, (eq, dirs)
+            reduced.append(dirs)
+    flat = [d for dirs in reduced for d in dirs]
+    assert sorted(flat) == sorted(set(flat)) == sorted(simulated)
+    # the main grid's jobs: one per nu of the grid and the sweep; the N series per (N, nu)
+    grid = [d for d in reduced if not d[0].startswith("results/quick/size/")]
+    assert len(grid) == len({d[0].split("nu=")[1].split("/")[0] for d in grid})
 
 
 @needs_snakemake

@@ -266,3 +266,39 @@ def study_targets():
     for name in FIGURES:
         out += [f"{RESULTS}/figures/{name}.png", f"{RESULTS}/figures/{name}.pdf"]
     return out
+
+
+# ---------------------------------------------------------------- reductions (rules/reduce.smk)
+
+
+def _reduce_layouts():
+    """{(run directory under results/, with "{nu}" for nu, ...): [nu, ...]} over every nu
+    of the elastic runs (the grid's and the sweep's), elastic runs first."""
+    by_nu = {nu: ["equilibrium/nu={nu}"] for nu in PLAN.equilibrium_nu()}
+    for nu, dt in PLAN.equilibrium_dt_runs:
+        by_nu[nu].append(f"equilibrium_dt/nu={{nu}}/dt={fmt(dt)}")
+    for e, nu, dt in CELLS:
+        by_nu[nu].append(f"cells/e={fmt(e)}/nu={{nu}}/dt={fmt(dt)}")
+    for e, nu, dt, seed in SEED_RUNS:
+        by_nu[nu].append(f"seeds/e={fmt(e)}/nu={{nu}}/dt={fmt(dt)}/seed={int(seed)}")
+    for e, nu, dt, tol in SWEEP_POINTS:
+        by_nu[nu].append(
+            f"speed_vs_error/cells/e={fmt(e)}/nu={{nu}}/dt={fmt(dt)}/tol={fmt(tol)}"
+        )
+    layouts = {}
+    for nu, rels in by_nu.items():
+        layouts.setdefault(tuple(rels), []).append(nu)
+    return layouts
+
+
+def _has_sheared(rels):
+    """Whether a layout holds a sheared run (then reduced against the nu's elastic run)."""
+    return any(not r.startswith("equilibrium") for r in rels)
+
+
+RUN_TABLES = (
+    ("run", ".json"),
+    ("series", ".parquet"),
+    ("contacts", ".parquet"),
+    ("grains", ".parquet"),
+)

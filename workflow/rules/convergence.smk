@@ -1,5 +1,5 @@
-# Stage 6: the converged study (issue 12). The further seeds of the dense cells are reduced
-# like the cells; `granular collect --runs` takes every run of every (e, nu, dt, seed) to
+# Stage 6: the converged study (issue 12). The further seeds of the dense cells and the elastic
+# runs at several dt are reduced with every other run at their nu (rules/reduce.smk); `granular collect --runs` takes every run of every (e, nu, dt, seed) to
 # the dt -> 0 limit with seed-scaled errors (granular.study.convergence), and three figures
 # draw the limit. The further seeds live apart from the cells (their path carries the seed):
 # results/seeds/e={e}/nu={nu}/dt={dt}/seed={seed}/, simulated by rule simulate_seed.
@@ -7,42 +7,6 @@
 
 localrules:
     convergence,
-
-
-rule reduce_seed:
-    """Observables of a further seed of a sheared cell, against the elastic run at its nu."""
-    input:
-        canonical,
-        run=results_path("seeds/e={e}/nu={nu}/dt={dt}/seed={seed}/run.json"),
-        series=results_path("seeds/e={e}/nu={nu}/dt={dt}/seed={seed}/series.parquet"),
-        contacts=results_path(
-            "seeds/e={e}/nu={nu}/dt={dt}/seed={seed}/contacts.parquet"
-        ),
-        grains=results_path("seeds/e={e}/nu={nu}/dt={dt}/seed={seed}/grains.parquet"),
-        eq=results_path("equilibrium/nu={nu}/observables.json"),
-    output:
-        obs=results_path("seeds/e={e}/nu={nu}/dt={dt}/seed={seed}/observables.json"),
-        dist=results_path(
-            "seeds/e={e}/nu={nu}/dt={dt}/seed={seed}/observables.distributions.json"
-        ),
-    log:
-        results_path("logs/reduce_seed/e={e}/nu={nu}/dt={dt}/seed={seed}.log"),
-    benchmark:
-        results_path("benchmarks/reduce_seed/e={e}/nu={nu}/dt={dt}/seed={seed}.tsv")
-    conda:
-        "../envs/granular.yaml"
-    threads: 1
-    resources:
-        runtime=30,
-        mem_mb=sim_mem_mb,
-    params:
-        dir=lambda wc: seed_dir(wc.e, wc.nu, wc.dt, wc.seed),
-        eq=lambda wc: eq_dir(wc.nu),
-        version=VERSION,
-        src=SRC["reduce"],
-    shell:
-        "NUMBA_NUM_THREADS={threads} granular reduce {params.dir}"
-        " --equilibrium {params.eq} --out {output.obs} > {log} 2>&1"
 
 
 rule equilibrate_dt:
@@ -82,35 +46,6 @@ rule equilibrate_dt:
         " --shear-rate 0 --e 1 --nu {wildcards.nu} --dt {wildcards.dt} --time {params.time}"
         " --out {params.out} --n-grains {params.n_grains} --seed {params.seed}"
         " --polydispersity {params.poly} {params.extra} --threads {threads}"
-        " > {log} 2>&1"
-
-
-rule reduce_equilibrium_dt:
-    """Observables of an elastic run of the time-step series (omega, chi, chi_virial, ...)."""
-    input:
-        canonical,
-        run=results_path("equilibrium_dt/nu={nu}/dt={dt}/run.json"),
-        series=results_path("equilibrium_dt/nu={nu}/dt={dt}/series.parquet"),
-        contacts=results_path("equilibrium_dt/nu={nu}/dt={dt}/contacts.parquet"),
-        grains=results_path("equilibrium_dt/nu={nu}/dt={dt}/grains.parquet"),
-    output:
-        results_path("equilibrium_dt/nu={nu}/dt={dt}/observables.json"),
-    log:
-        results_path("logs/reduce_equilibrium_dt/nu={nu}/dt={dt}.log"),
-    benchmark:
-        results_path("benchmarks/reduce_equilibrium_dt/nu={nu}/dt={dt}.tsv")
-    conda:
-        "../envs/granular.yaml"
-    threads: 1
-    resources:
-        runtime=30,
-        mem_mb=sim_mem_mb,
-    params:
-        dir=lambda wc: eq_dt_dir(wc.nu, wc.dt),
-        version=VERSION,
-        src=SRC["reduce"],
-    shell:
-        "NUMBA_NUM_THREADS={threads} granular reduce {params.dir} --out {output}"
         " > {log} 2>&1"
 
 

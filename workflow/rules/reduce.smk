@@ -1,99 +1,56 @@
 # Stage 2: reductions (`granular reduce`, SPEC 8): tables -> observables.json.
-# A sheared cell is reduced against the elastic run at its nu (chi, xi_el), so
-# reduce_equilibrium runs first. Rerun when the reduction's source changes.
+#
+# One job per nu reduces every run of the study at that nu in one process (issue 10.4): the
+# elastic equilibrium run, its time-step series (rules/convergence.smk), the sheared cells at
+# every (e, dt), their further seeds, and the speed-vs-error sweep's runs. `granular reduce
+# DIR DIR ... --equilibrium EQDIR` reduces the elastic runs first (EQDIR among them) and the
+# sheared ones against EQDIR, each to its own DIR/observables.json, byte for byte what one
+# call per run writes; the ~0.8 s CPU of a reduce's start-up (interpreter, numpy, pyarrow,
+# numba) is paid once per nu instead of once per run (14 jobs instead of 225 on the default
+# grid). Which runs exist at a nu is fixed by the plan, and a rule's outputs must be fixed
+# patterns: so one rule per distinct layout of runs (reduce_nu_0, ...), each matching the nu
+# of that layout only, with one log and one benchmark file per nu. Rerun when the
+# reduction's source changes (params.src).
 
 
-rule reduce_equilibrium:
-    """Observables of the elastic run at nu: omega, chi, chi_virial, xi_el_corr."""
-    input:
-        canonical,
-        run=results_path("equilibrium/nu={nu}/run.json"),
-        series=results_path("equilibrium/nu={nu}/series.parquet"),
-        contacts=results_path("equilibrium/nu={nu}/contacts.parquet"),
-        grains=results_path("equilibrium/nu={nu}/grains.parquet"),
-    output:
-        results_path("equilibrium/nu={nu}/observables.json"),
-    log:
-        results_path("logs/reduce_equilibrium/nu={nu}.log"),
-    benchmark:
-        results_path("benchmarks/reduce_equilibrium/nu={nu}.tsv")
-    conda:
-        "../envs/granular.yaml"
-    threads: 1
-    resources:
-        runtime=30,
-        mem_mb=sim_mem_mb,
-    params:
-        dir=lambda wc: eq_dir(wc.nu),
-        version=VERSION,
-        src=SRC["reduce"],
-    shell:
-        "NUMBA_NUM_THREADS={threads} granular reduce {params.dir} --out {output}"
-        " > {log} 2>&1"
-
-
-# The sheared cells: one job per (e, nu) reduces the runs at all of its dt in one process
-# (`granular reduce DIR DIR ...`, each run to its own observables.json), so that the ~0.7 s
-# CPU of a reduce's start-up (interpreter, numpy, pyarrow, numba) is paid once per cell, not
-# once per run (issue 10.4). The dt of a cell are fixed by the plan, and a rule's outputs
-# must be fixed patterns: so one rule per distinct dt ladder (reduce_cell_0, ...), each
-# matching the cells of that ladder only (the wildcard `cell` = "e=<e>/nu=<nu>", restricted
-# to those cells), with one log and one benchmark file per cell.
-
-
-# {(dt, ...): ["e=<e>/nu=<nu>", ...]} over the plan's cells (canonical text)
-DT_LADDERS = {}
-_by_cell = {}
-for _e, _nu, _dt in CELLS:
-    _cell = os.path.join(f"e={fmt(_e)}", f"nu={fmt(_nu)}")
-    _by_cell.setdefault(_cell, []).append(fmt(_dt))
-for _cell, _dts in _by_cell.items():
-    DT_LADDERS.setdefault(tuple(_dts), []).append(_cell)
-
-
-for _k, (_dts, _cells) in enumerate(DT_LADDERS.items()):
+for _k, (_rels, _nus) in enumerate(_reduce_layouts().items()):
 
     rule:
         name:
-            f"reduce_cell_{_k}"
+            f"reduce_nu_{_k}"
         input:
+            canonical,
             **{
-                f"{kind}_{j}": results_path(f"cells/{{cell}}/dt={dt}/{kind}{ext}")
-                for j, dt in enumerate(_dts)
-                for kind, ext in (
-                    ("run", ".json"),
-                    ("series", ".parquet"),
-                    ("contacts", ".parquet"),
-                    ("grains", ".parquet"),
-                )
+                f"{kind}_{j}": results_path(f"{rel}/{kind}{ext}")
+                for j, rel in enumerate(_rels)
+                for kind, ext in RUN_TABLES
             },
-            eq=lambda wc: os.path.join(
-                eq_dir(wc.cell.rsplit("=", 1)[1]), "observables.json"
-            ),
         output:
             [
-                results_path(f"cells/{{cell}}/dt={dt}/observables{x}.json")
-                for dt in _dts
+                results_path(f"{rel}/observables{x}.json")
+                for rel in _rels
                 for x in ("", ".distributions")
             ],
         log:
-            results_path("logs/reduce/{cell}.log"),
+            results_path("logs/reduce/nu={nu}.log"),
         benchmark:
-            results_path("benchmarks/reduce/{cell}.tsv")
+            results_path("benchmarks/reduce/nu={nu}.tsv")
         wildcard_constraints:
-            cell="|".join(c.replace(".", r"\.") for c in _cells),
+            nu="|".join(nu.replace(".", r"\.") for nu in _nus),
         conda:
             "../envs/granular.yaml"
         threads: 1
         resources:
+            # one reduce of a default run costs 0.5-2 s: 30 min holds hundreds
             runtime=30,
             mem_mb=sim_mem_mb,
         params:
             # the run directories, in the order of the outputs (two files per run)
             dirs=lambda wc, output: " ".join(os.path.dirname(o) for o in output[::2]),
-            eq=lambda wc: eq_dir(wc.cell.rsplit("=", 1)[1]),
+            eq=lambda wc: eq_dir(wc.nu),
             version=VERSION,
             src=SRC["reduce"],
         shell:
             "NUMBA_NUM_THREADS={threads} granular reduce {params.dirs}"
-            " --equilibrium {params.eq} > {log} 2>&1"
+            + (" --equilibrium {params.eq}" if _has_sheared(_rels) else "")
+            + " > {log} 2>&1"

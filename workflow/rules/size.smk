@@ -5,9 +5,8 @@
 # dense and a moderate cell against the uniform angle, where the paper's Phi = 0.83 comes
 # from).
 #
-# With size_series.enabled (config/converged.yaml; a small form in config/quick.yaml so the
-# rules are exercised; off in config/config.yaml, whose 60-minute budget N = 4000 near jamming
-# would break): the N series. Each (N, e, nu) is run with its own elastic equilibrium run at
+# With size_series.enabled (config/config.yaml: N = 1000 and 4000 at four dense cells;
+# config/converged.yaml; a small form in config/quick.yaml): the N series. Each (N, e, nu) is run with its own elastic equilibrium run at
 # that N, reduced, tabulated (results/tables/xi_vs_n.csv: every estimator's xi/xi_el and
 # lhs_p against N, box-limited labels) and drawn (results/figures/xi_vs_n.{png,pdf}).
 
@@ -127,67 +126,53 @@ rule size_simulate:
         " --threads {threads} > {log} 2>&1"
 
 
-rule size_reduce_equilibrium:
-    """Observables of an N-series equilibrium run (chi, C_v and ell at that N)."""
-    input:
-        canonical,
-        run=results_path("size/N={n}/equilibrium/nu={nu}/run.json"),
-        series=results_path("size/N={n}/equilibrium/nu={nu}/series.parquet"),
-        contacts=results_path("size/N={n}/equilibrium/nu={nu}/contacts.parquet"),
-        grains=results_path("size/N={n}/equilibrium/nu={nu}/grains.parquet"),
-    output:
-        results_path("size/N={n}/equilibrium/nu={nu}/observables.json"),
-    log:
-        results_path("logs/size_reduce_equilibrium/N={n}/nu={nu}.log"),
-    benchmark:
-        results_path("benchmarks/size_reduce_equilibrium/N={n}/nu={nu}.tsv")
-    conda:
-        "../envs/granular.yaml"
-    threads: 1
-    resources:
-        runtime=30,
-        mem_mb=_size_mem_mb,
-    params:
-        dir=lambda wc: size_eq_dir(wc.n, wc.nu),
-        version=VERSION,
-        src=SRC["reduce"],
-    shell:
-        "NUMBA_NUM_THREADS={threads} granular reduce {params.dir} --out {output}"
-        " > {log} 2>&1"
+# One job per (N, nu) reduces that N's elastic run at nu and then every N-series cell at
+# (N, nu) against it, in one process (as rules/reduce.smk does per nu); one rule per
+# distinct set of e at an (N, nu), each matching its (N, nu) only.
 
 
-rule size_reduce:
-    """Observables of an N-series cell, against the equilibrium run at the same N."""
-    input:
-        canonical,
-        run=results_path("size/N={n}/e={e}/nu={nu}/dt={dt}/run.json"),
-        series=results_path("size/N={n}/e={e}/nu={nu}/dt={dt}/series.parquet"),
-        contacts=results_path("size/N={n}/e={e}/nu={nu}/dt={dt}/contacts.parquet"),
-        grains=results_path("size/N={n}/e={e}/nu={nu}/dt={dt}/grains.parquet"),
-        eq=results_path("size/N={n}/equilibrium/nu={nu}/observables.json"),
-    output:
-        obs=results_path("size/N={n}/e={e}/nu={nu}/dt={dt}/observables.json"),
-        dist=results_path(
-            "size/N={n}/e={e}/nu={nu}/dt={dt}/observables.distributions.json"
-        ),
-    log:
-        results_path("logs/size_reduce/N={n}/e={e}/nu={nu}/dt={dt}.log"),
-    benchmark:
-        results_path("benchmarks/size_reduce/N={n}/e={e}/nu={nu}/dt={dt}.tsv")
-    conda:
-        "../envs/granular.yaml"
-    threads: 1
-    resources:
-        runtime=30,
-        mem_mb=_size_mem_mb,
-    params:
-        dir=lambda wc: size_dir(wc.n, wc.e, wc.nu),
-        eq=lambda wc: size_eq_dir(wc.n, wc.nu),
-        version=VERSION,
-        src=SRC["reduce"],
-    shell:
-        "NUMBA_NUM_THREADS={threads} granular reduce {params.dir}"
-        " --equilibrium {params.eq} --out {output.obs} > {log} 2>&1"
+for _k, ((_n, _es), _nus) in enumerate(_size_reduce_layouts().items()):
+    _rels = ["size/N={n}/equilibrium/nu={nu}"] + [
+        f"size/N={{n}}/e={e}/nu={{nu}}/dt={SIZE_DT}" for e in _es
+    ]
+
+    rule:
+        name:
+            f"size_reduce_{_k}"
+        input:
+            canonical,
+            **{
+                f"{kind}_{j}": results_path(f"{rel}/{kind}{ext}")
+                for j, rel in enumerate(_rels)
+                for kind, ext in RUN_TABLES
+            },
+        output:
+            [
+                results_path(f"{rel}/observables{x}.json")
+                for rel in _rels
+                for x in ("", ".distributions")
+            ],
+        log:
+            results_path("logs/size_reduce/N={n}/nu={nu}.log"),
+        benchmark:
+            results_path("benchmarks/size_reduce/N={n}/nu={nu}.tsv")
+        wildcard_constraints:
+            n=str(_n),
+            nu="|".join(nu.replace(".", r"\.") for nu in _nus),
+        conda:
+            "../envs/granular.yaml"
+        threads: 1
+        resources:
+            runtime=30,
+            mem_mb=_size_mem_mb,
+        params:
+            dirs=lambda wc, output: " ".join(os.path.dirname(o) for o in output[::2]),
+            eq=lambda wc: size_eq_dir(wc.n, wc.nu),
+            version=VERSION,
+            src=SRC["reduce"],
+        shell:
+            "NUMBA_NUM_THREADS={threads} granular reduce {params.dirs}"
+            " --equilibrium {params.eq} > {log} 2>&1"
 
 
 rule size_table:

@@ -68,3 +68,15 @@ if SIZE_ON:
         results_path("figures/xi_vs_n.png"),
         results_path("figures/xi_vs_n.pdf"),
     ]
+
+
+def _size_reduce_layouts():
+    """{(N, (e, ...)): [nu, ...]}: the e of the N-series cells at each (N, nu), grouped by N
+    and those e, so that a rule's N and nu constraints match only its own (N, nu)."""
+    by = {}
+    for n, e, nu in SIZE_RUNS:
+        by.setdefault((n, nu), []).append(e)
+    layouts = {}
+    for (n, nu), es in by.items():
+        layouts.setdefault((n, tuple(es)), []).append(nu)
+    return layouts

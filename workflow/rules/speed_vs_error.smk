@@ -1,7 +1,8 @@
 # Stage 5: speed against error (issue 5). Chosen cells are run over a set of (dt, tol);
 # errors of p^s, s^s and z are taken against the finest (dt, tol) run of each cell and set
 # against the wall time per unit strain. The sweep's cells live apart from the study's
-# (their strain and tol differ): results/speed_vs_error/cells/e=/nu=/dt=/tol=/.
+# (their strain and tol differ): results/speed_vs_error/cells/e=/nu=/dt=/tol=/, reduced with
+# every other run at their nu (rules/reduce.smk).
 
 
 rule simulate_sweep:
@@ -54,47 +55,6 @@ rule simulate_sweep:
         " --transient {params.transient} --seed {params.seed}"
         " --polydispersity {params.poly} {params.extra} --threads {threads}"
         " > {log} 2>&1"
-
-
-rule reduce_sweep:
-    """Observables of one sweep run, against the elastic run at its nu."""
-    input:
-        canonical,
-        run=results_path(
-            "speed_vs_error/cells/e={e}/nu={nu}/dt={dt}/tol={tol}/run.json"
-        ),
-        series=results_path(
-            "speed_vs_error/cells/e={e}/nu={nu}/dt={dt}/tol={tol}/series.parquet"
-        ),
-        contacts=results_path(
-            "speed_vs_error/cells/e={e}/nu={nu}/dt={dt}/tol={tol}/contacts.parquet"
-        ),
-        grains=results_path(
-            "speed_vs_error/cells/e={e}/nu={nu}/dt={dt}/tol={tol}/grains.parquet"
-        ),
-        eq=results_path("equilibrium/nu={nu}/observables.json"),
-    output:
-        results_path(
-            "speed_vs_error/cells/e={e}/nu={nu}/dt={dt}/tol={tol}/observables.json"
-        ),
-    log:
-        results_path("logs/reduce_sweep/e={e}/nu={nu}/dt={dt}/tol={tol}.log"),
-    benchmark:
-        results_path("benchmarks/reduce_sweep/e={e}/nu={nu}/dt={dt}/tol={tol}.tsv")
-    conda:
-        "../envs/granular.yaml"
-    threads: 1
-    resources:
-        runtime=30,
-        mem_mb=sim_mem_mb,
-    params:
-        dir=lambda wc: sweep_dir(wc.e, wc.nu, wc.dt, wc.tol),
-        eq=lambda wc: eq_dir(wc.nu),
-        version=VERSION,
-        src=SRC["reduce"],
-    shell:
-        "NUMBA_NUM_THREADS={threads} granular reduce {params.dir}"
-        " --equilibrium {params.eq} --out {output} > {log} 2>&1"
 
 
 rule speed_vs_error_table:
