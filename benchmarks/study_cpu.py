@@ -16,14 +16,17 @@ Each stage's CPU is also given per job and as a ratio to the simulation CPU (``s
 ``sweep``): issue 10 asks for a reduce / simulate ratio under 0.25 (benchmarks/bench_reduce.py
 measures it per run, for a dilute and a dense cell, against another version).
 
-The scheduler's own CPU (Snakemake's process, not its jobs) is not in the benchmark files;
-the README quotes it from ``/proc/<pid>/stat`` of the Snakemake process (utime + stime).
+The scheduler's own CPU (Snakemake's process, not its jobs) is not in the benchmark files,
+nor is a job's CPU after the last of Snakemake's samples of it (every 0.5 s, every 30 s after
+30 s): when the study ran under ``benchmarks/time_study.py``, its ``study_time.json`` (the
+whole run's CPU, Snakemake's own process's, and the jobs') adds those rows.
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+import json
 import sys
 from pathlib import Path
 
@@ -45,6 +48,7 @@ STAGES = {
     "reduce_equilibrium_dt": "reduce",
 }
 ORDER = ("simulate", "sweep", "reduce", "collect/figures")
+TIMING = "study_time.json"  # written by benchmarks/time_study.py around the whole run
 # the rules of the last stage (any other rule is counted there too, with a note on stderr)
 COLLECT_RULES = {"collect", "collapse_stats", "convergence", "figures", "size_table",
                  "speed_vs_error", "tolerance_replay_table"}  # fmt: skip
@@ -141,6 +145,19 @@ def main(argv=None) -> int:
     tot = stage_totals(res)
     cpu_all = sum(v["cpu_s"] for v in tot.values())
     sim = tot["simulate"]["cpu_s"] + tot["sweep"]["cpu_s"]
+    timing = res / "benchmarks" / TIMING
+    extra = []  # benchmarks/time_study.py's totals of the same run, when it ran under it
+    if timing.is_file():
+        t = json.loads(timing.read_text())
+        extra = [
+            ("jobs' CPU the benchmark files miss (after each job's last sample)",
+             t["jobs_cpu_s"] - cpu_all),
+            ("Snakemake's own process (scheduling, job threads, benchmark sampling)",
+             t["scheduler_cpu_s"]),
+            (f"whole run ({TIMING}: {t['wall_s'] / 60:.1f} min wall)", t["cpu_total_s"]),
+        ]  # fmt: skip
+    # shares of the whole run's CPU where it is known, else of the benchmark files' sum
+    denom = extra[-1][1] if extra else cpu_all
 
     def per_job(v):
         return v["cpu_s"] / v["jobs"] if v["jobs"] else 0.0
@@ -148,17 +165,21 @@ def main(argv=None) -> int:
     def to_sim(v):
         return f"{v['cpu_s'] / sim:.2f}" if sim else "-"
 
+    def share(cpu):
+        return f"{100 * cpu / denom:.0f} %" if denom else "-"
+
     if a.markdown:
         print("| stage | jobs | CPU (min) | CPU per job (s) | job wall (min) | share of CPU "
               "| CPU / simulate CPU |")  # fmt: skip
         print("| --- | --- | --- | --- | --- | --- | --- |")
         for s in ORDER:
             v = tot[s]
-            share = v["cpu_s"] / cpu_all if cpu_all else 0.0
             print(
                 f"| {s} | {v['jobs']} | {v['cpu_s'] / 60:.1f} | {per_job(v):.2f} "
-                f"| {v['wall_s'] / 60:.1f} | {100 * share:.0f} % | {to_sim(v)} |"
+                f"| {v['wall_s'] / 60:.1f} | {share(v['cpu_s'])} | {to_sim(v)} |"
             )
+        for name, cpu in extra:
+            print(f"| {name} | | {cpu / 60:.1f} | | | {share(cpu)} | |")
     else:
         for s in ORDER:
             v = tot[s]
@@ -166,8 +187,10 @@ def main(argv=None) -> int:
                 f"{s:16s} {v['jobs']:5d} jobs  CPU {v['cpu_s'] / 60:7.2f} min  "
                 f"{per_job(v):6.2f} s/job  / simulate {to_sim(v)}"
             )
+        for name, cpu in extra:
+            print(f"{name}: {cpu / 60:.2f} CPU-min")
     if sim:
-        print(f"reduce CPU / simulation CPU (cells + sweep) = {tot['reduce']['cpu_s'] / sim:.2f}")
+        print(f"\nreduce CPU / simulation CPU (cells + sweep) = {tot['reduce']['cpu_s'] / sim:.2f}")
     return 0
 
 

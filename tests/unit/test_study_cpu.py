@@ -38,3 +38,53 @@ def test_stages_and_stale_layouts(tmp_path):
     assert tot["sweep"] == {"jobs": 1, "wall_s": 2.0, "cpu_s": 2.0}
     assert tot["reduce"] == {"jobs": 4, "wall_s": 10.0, "cpu_s": 4.0 + 0.5 + 2.0 + 0.25}
     assert tot["collect/figures"] == {"jobs": 1, "wall_s": 1.0, "cpu_s": 1.0}
+
+
+def test_whole_run_rows_from_time_study(tmp_path, capsys):
+    """With benchmarks/time_study.py's study_time.json, the table adds the jobs' CPU that the
+    benchmark files miss (the jobs' total less their sum) and Snakemake's own process."""
+    import json
+
+    from benchmarks.study_cpu import main
+
+    _bench(tmp_path, "simulate/e=0.5/nu=0.7/dt=0.001.tsv", 10.0, 60.0, 100)
+    _bench(tmp_path, "reduce/nu=0.7.tsv", 5.0, 6.0, 100)
+    t = {"wall_s": 120.0, "cpu_total_s": 120.0, "scheduler_cpu_s": 30.0, "jobs_cpu_s": 90.0}
+    (tmp_path / "benchmarks" / "study_time.json").write_text(json.dumps(t))
+    assert main([str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "miss (after each job's last sample): 0.40 CPU-min" in out  # (90 - 66) s
+    assert "Snakemake's own process (scheduling, job threads, benchmark sampling): 0.50" in out
+    assert "reduce CPU / simulation CPU (cells + sweep) = 0.10" in out
+
+
+def test_time_study_splits_the_process_from_its_children(tmp_path):
+    """time_study.py on a command that spins 0.4 s itself and 0.4 s in a child: the
+    command's own CPU and its children's add up to the total, each about 0.4 s."""
+    import json
+    import subprocess
+    import sys
+
+    spin = "import time\nt = time.process_time()\nwhile time.process_time() - t < 0.4: pass\n"
+    code = spin + f"import subprocess, sys\nsubprocess.run([sys.executable, '-c', {spin!r}])\n"
+    out = tmp_path / "t.json"
+    r = subprocess.run(
+        [
+            sys.executable,
+            "benchmarks/time_study.py",
+            "--out",
+            str(out),
+            "--every",
+            "0.05",
+            "--",
+            sys.executable,
+            "-c",
+            code,
+        ],  # fmt: skip
+        capture_output=True,
+        text=True,
+    )
+    assert r.returncode == 0, r.stderr
+    t = json.loads(out.read_text())
+    assert abs(t["scheduler_cpu_s"] + t["jobs_cpu_s"] - t["cpu_total_s"]) < 0.02
+    assert 0.35 < t["scheduler_cpu_s"] < 0.8 and 0.35 < t["jobs_cpu_s"] < 0.8, t
