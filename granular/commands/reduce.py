@@ -144,6 +144,11 @@ def _checked_out(cell: Path, out_arg) -> Path:
         raise UserError(f"cell directory {str(cell)!r} does not exist")
     out = Path(out_arg) if out_arg else cell / "observables.json"
     if out.is_dir():
+        if not out_arg:  # DIR/observables.json itself: nothing the user passed
+            raise UserError(
+                f"{str(out)!r} is a directory; reduce writes its output there as a file "
+                "(remove it, or give --out FILE)"
+            )
         raise UserError(
             f"--out {str(out)!r} is a directory; valid: a file path such as "
             f"{str(out / 'observables.json')!r}"

@@ -427,6 +427,16 @@ def test_reduce_out_is_a_directory_leaves_nothing(two_runs, tmp_path):
     assert list(target.iterdir()) == []
 
 
+def test_reduce_default_output_is_a_directory_names_no_flag(two_runs, tmp_path):
+    """Without --out, a directory in the way of DIR/observables.json is named as such (the
+    message spoke of --out, which the user never gave)."""
+    a = _copy(two_runs / "a", tmp_path / "a")
+    (a / "observables.json").mkdir(exist_ok=True)
+    line = one_line_error(cli("reduce", a), 2, "is a directory")
+    assert "--out FILE" in line and not line.split("error: ")[1].startswith("--out")
+    assert list((a / "observables.json").iterdir()) == []
+
+
 def test_reduce_prints_its_warnings(tmp_path):
     import reduce_fixtures as rf  # tests/helpers (pyproject: pythonpath)
 
