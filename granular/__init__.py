@@ -6,7 +6,6 @@ Phys. Rev. E 76, 021303 (2007). Definitions of every output: ``docs/observables.
 
 import hashlib
 import os
-from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
 
@@ -31,9 +30,8 @@ if "NUMBA_CACHE_DIR" not in os.environ:
     _base = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache"))
     os.environ["NUMBA_CACHE_DIR"] = str(_base / "granular" / "numba" / KERNEL_HASH)
 
-try:
-    __version__ = version("granular")
-except PackageNotFoundError:  # running from a source tree that was not installed
-    __version__ = "0.0.0+unknown"
+# the one owner of the version: pyproject.toml reads it (tool.setuptools.dynamic), and every
+# output records it. A literal, not importlib.metadata, whose import costs ~50 ms per process.
+__version__ = "0.1.0"
 
 __all__ = ["__version__", "KERNEL_HASH"]
