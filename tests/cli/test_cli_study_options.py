@@ -140,3 +140,68 @@ def test_plot_draws_from_reduced_cells(tiny_study, tmp_path, name):
     png = tmp_path / f"{name}.png"
     ok(cli("plot", name, *where, "--out", png))
     assert png.stat().st_size > 10_000 and png.with_suffix(".pdf").is_file()
+
+
+def _obs(d):
+    return json.loads((d / "observables.json").read_text())
+
+
+def test_collect_sweep_table_and_its_reference(tiny_study, tmp_path):
+    """`collect --sweep RUN... --out-speed-vs-error`: one row per run; the finest (dt, tol)
+    run of the cell is the reference, every error is |q - q_ref| / |q_ref| of the runs'
+    observables.json, and the finest-tol runs at two dt give the linear dt -> 0 value."""
+    root, eq, cells = tiny_study
+    runs = []
+    for dt, tol in ((2e-3, 1e-2), (2e-3, 1e-5), (1e-3, 1e-5)):
+        d = tmp_path / f"dt={dt}" / f"tol={tol}"
+        ok(cli("simulate", "--out", d, "--e", 0.5, "--nu", 0.7, "--dt", dt, "--tol", tol,
+               "--strain", 2, "--transient", 0.5, *SMALL))  # fmt: skip
+        runs.append(d)
+    ok(cli("reduce", *runs, "--equilibrium", eq))
+    out = tmp_path / "sve.csv"
+    ok(cli("collect", "--sweep", *runs, "--out-speed-vs-error", out))
+    table = {(float(r["dt"]), float(r["tol"])): r for r in rows(out)}
+    assert sorted(table) == [(1e-3, 1e-5), (2e-3, 1e-5), (2e-3, 1e-2)]
+    ref = _obs(runs[2])
+    assert [k for k, r in table.items() if r["is_reference"] == "True"] == [(1e-3, 1e-5)]
+    for (dt, tol), d in zip(((2e-3, 1e-2), (2e-3, 1e-5), (1e-3, 1e-5)), runs, strict=True):
+        r = table[(dt, tol)]
+        for q in ("p_s", "s_s", "z"):
+            want = abs(_obs(d)[q] - ref[q]) / abs(ref[q])
+            assert float(r[f"err_{q}"]) == pytest.approx(want, rel=1e-9, abs=1e-15), (dt, q)
+    # linear in dt through (1e-3, q1), (2e-3, q2): q(0) = 2 q1 - q2
+    q1, q2 = ref["p_s"], _obs(runs[1])["p_s"]
+    assert float(table[(2e-3, 1e-2)]["p_s_richardson"]) == pytest.approx(2 * q1 - q2, rel=1e-9)
+    r = cli("collect", "--sweep", *runs)
+    assert r.returncode == 2 and "--sweep needs --out-speed-vs-error" in r.stderr
+
+
+def test_collect_out_size_and_plot_xi_vs_n(tiny_study, tmp_path):
+    """`collect --cells ... --out-size` on a cell at two N (the N series): one row per N with
+    each estimator's xi/xi_el from the cells' observables.json, and the box-limited verdicts
+    set only where two N exist; `plot xi_vs_n --size` draws it."""
+    root, eq, cells = tiny_study
+    big = tmp_path / "N=200"
+    ok(cli("simulate", "--out", big, "--e", 0.5, "--nu", 0.7, "--dt", 2e-3, "--strain", 3,
+           "--transient", 1, *SMALL, "--n-grains", "200"))  # fmt: skip
+    ok(cli("reduce", big, "--equilibrium", eq))
+    out = tmp_path / "size.csv"
+    ok(cli("collect", "--cells", cells[1], big, cells[0], "--out-observables",
+           tmp_path / "o.csv", "--out-size", out))  # fmt: skip
+    table = rows(out)
+    two = [r for r in table if float(r["e"]) == 0.5]
+    assert [int(float(r["n_grains"])) for r in two] == [100, 200]
+    for r, d in zip(two, (cells[1], big), strict=True):
+        for est in ("corr", "chem", "span"):
+            want = _obs(d)[f"xi_ratio_{est}"]
+            got = float(r[f"xi_ratio_{est}"]) if r[f"xi_ratio_{est}"] else None
+            assert got == (pytest.approx(want) if want is not None else None), est
+        assert r["box_limited_corr"] in ("True", "False") and r["changes_lhs_p"] in (
+            "True",
+            "False",
+        )
+    one = [r for r in table if float(r["e"]) == 0.0]  # a single N: no verdict
+    assert len(one) == 1 and one[0]["box_limited_corr"] == "" and one[0]["changes_lhs_p"] == ""
+    png = tmp_path / "xi_vs_n.png"
+    ok(cli("plot", "xi_vs_n", "--size", out, "--out", png))
+    assert png.stat().st_size > 10_000 and png.with_suffix(".pdf").is_file()
