@@ -115,90 +115,146 @@ def _add_pair(a, b, x, y, df, d, dlt, box, half2, e0, width, nsh, row):
             row[nsh + q] += 1.0
 
 
-@nb.njit(cache=True, parallel=True)
+# cells of the pair sums are >= rcut / CELL_SPLIT wide: finer cells fit the disc of radius
+# rcut more closely (fewer pairs beyond rcut to test) but cut the runs of grains in memory
+# shorter; 3 was the fastest of 2..6 on the study's dense and dilute runs (N = 1000)
+CELL_SPLIT = 3
+
+
+@nb.njit(cache=True, inline="always", error_model="numpy")
+def _run_sums(
+    lo, hi, xs, ys, ds, dfs, xsh, ysh, da, dfa, box, inv_box, rc2, e0, width, nsh, row, qb
+):
+    """Add the pairs of grain a (at ``(xsh, ysh)``, the image of a seen by this run; diameter
+    ``da``, fluctuation ``dfa``) with the grains ``lo:hi`` of the cell-ordered arrays to
+    ``row`` (:func:`_shell_sums`' columns). Two passes: the first, free of branches and of
+    writes to ``row``, is vectorised (the numpy error model lets the division vectorise);
+    ``qb`` holds its shell index (-1: outside every shell) for the second, the scatter."""
+    xv = xs[lo:hi]
+    yv = ys[lo:hi]
+    dv = ds[lo:hi]
+    for k in range(hi - lo):
+        dy = yv[k] - ysh
+        dx = xv[k] - xsh
+        # |dx| near L/2 only for pairs beyond rcut (<= L/2): multiplying by 1/L instead of
+        # dividing changes no wrap that matters
+        dx -= box * math.floor(dx * inv_box + 0.5)
+        r2 = dx * dx + dy * dy
+        rho = math.sqrt(r2) / (0.5 * (da + dv[k]))
+        qf = (rho - e0) / width
+        qb[k] = qf if (r2 < rc2) & (rho >= e0) & (qf < nsh) else -1.0
+    for k in range(hi - lo):
+        if qb[k] >= 0.0:
+            q = int(qb[k])
+            row[q] += dfa * dfs[lo + k]
+            row[nsh + q] += 1.0
+
+
+@nb.njit(cache=True, error_model="numpy")
 def _shell_sums(X, Y, DF, D, deltas, box, e0, width, nsh, rcut, use_cells, out):
     """Per step: ``out[t, q] += df_a df_b``, ``out[t, nsh + q] += 1`` over unordered pairs in
-    shell q. With ``use_cells`` a cell list (cells >= rcut/2 wide, >= 5 per side; the 5 x 5
-    cells around a grain's, shifted by the Lees-Edwards offset across the y boundary) visits
-    only pairs closer than rcut, each once (from the lower id); otherwise all pairs."""
+    shell q (``rho = r / (0.5 (d_a + d_b))`` in ``[e0 + q width, e0 + (q + 1) width)``,
+    Lees-Edwards minimum image, ``r < rcut``).
+
+    With ``use_cells``, a cell list: rows of cells ``>= rcut / K`` high and wide
+    (``K =`` :data:`CELL_SPLIT`), where the box holds ``>= 2K + 1`` of them (rows -K..K
+    about a grain's are distinct: ``L >= 7 rcut / 3``). Each grain a looks only upwards, at
+    its own row and the K rows above it (across the y boundary: the image shifted by the
+    Lees-Edwards offset), and in each row only at the columns within
+    ``sqrt(rcut^2 - gap^2)`` in x, gap the distance from a up to that row: every pair closer
+    than rcut is found once, from its lower grain, or in one row from the grain earlier in
+    cell order. The grains are copied in cell order so that each row's columns are one or
+    two contiguous runs (:func:`_run_sums`). Without
+    ``use_cells`` (or in a box too small for cells) all pairs, the reference of the tests."""
     n_steps, n = X.shape
     half2 = 0.25 * box * box
-    nc = int(2.0 * box // rcut) if rcut > 0 else 0
-    cells = use_cells and nc >= 5  # 5 distinct rows and columns around every grain
+    nc = int(CELL_SPLIT * box // rcut) if rcut > 0 else 0
+    K = CELL_SPLIT if use_cells and nc >= 2 * CELL_SPLIT + 1 else 0
     rc2 = rcut * rcut
-    for t in nb.prange(n_steps):
+    inv_box = 1.0 / box
+    tol = 1e-9 * box  # safety margin of the column ranges (cell assignment rounds)
+    for t in range(n_steps):
         x = X[t]
         y = Y[t]
         df = DF[t]
         d = D[t]
         dlt = deltas[t]
         row = out[t]
-        if not cells:
+        if K == 0:
             for a in range(n):
                 for b in range(a + 1, n):
                     _add_pair(a, b, x, y, df, d, dlt, box, half2, e0, width, nsh, row)
             continue
         cw = box / nc
-        cx = np.empty(n, np.int64)
-        cy = np.empty(n, np.int64)
+        cell = np.empty(n, np.int64)
         start = np.zeros(nc * nc + 1, np.int64)
         xw = np.empty(n)
         yw = np.empty(n)
         for a in range(n):
             xw[a] = x[a] - box * math.floor(x[a] / box)
             yw[a] = y[a] - box * math.floor(y[a] / box)
-            cx[a] = min(int(xw[a] / cw), nc - 1)
-            cy[a] = min(int(yw[a] / cw), nc - 1)
-            start[cy[a] * nc + cx[a] + 1] += 1
+            cx = min(int(xw[a] / cw), nc - 1)
+            cy = min(int(yw[a] / cw), nc - 1)
+            cell[a] = cy * nc + cx
+            start[cell[a] + 1] += 1
         for c in range(nc * nc):
             start[c + 1] += start[c]
         fill = start[:-1].copy()
-        order = np.empty(n, np.int64)
+        xs = np.empty(n)
+        ys = np.empty(n)
+        ds = np.empty(n)
+        dfs = np.empty(n)
+        rows = np.empty(n, np.int64)
+        qb = np.empty(n)
         for a in range(n):
-            c = cy[a] * nc + cx[a]
-            order[fill[c]] = a
-            fill[c] += 1
-        for a in range(n):
-            xa = xw[a]
-            ya = yw[a]
-            for dcy in range(-2, 3):
-                r = cy[a] + dcy
+            p = fill[cell[a]]
+            fill[cell[a]] += 1
+            xs[p] = xw[a]
+            ys[p] = yw[a]
+            ds[p] = d[a]
+            dfs[p] = df[a]
+            rows[p] = cell[a] // nc
+        for pa in range(n):
+            xa = xs[pa]
+            ya = ys[pa]
+            for dcy in range(K + 1):
+                r = rows[pa] + dcy
+                w = rcut + tol  # half-width in x of the columns to visit
+                if dcy > 0:
+                    gap = r * cw - ya - tol  # from a up to the row's lower edge
+                    if gap >= rcut:
+                        break
+                    if gap > 0.0:
+                        w = math.sqrt(rc2 - gap * gap) + tol
                 kimg = 0
                 if r >= nc:
                     r -= nc
-                    kimg = -1  # b across the top edge: y_b - y_a ~ -L
-                elif r < 0:
-                    r += nc
-                    kimg = 1
-                # b's image near a has x_b - kimg delta within rcut of x_a: 5 cells of rcut/2
-                c0 = int(math.floor((xa + kimg * dlt - rcut) / cw))
-                # the image of b seen from a: (x_b - kimg delta, y_b - kimg L); only dx can
-                # still need a wrap (the rows already chose the y image)
-                ysh = ya + kimg * box
+                    kimg = -1  # b across the top edge: its image is (x_b + delta, y_b + L)
+                # from a's image (x_a + kimg delta, y_a + kimg L) to b: a to b's image
                 xsh = xa + kimg * dlt
-                for c in range(c0, c0 + 5):
-                    cb = r * nc + (c % nc)
-                    for p in range(start[cb], start[cb + 1]):
-                        b = order[p]
-                        if b <= a:
-                            continue
-                        dy = yw[b] - ysh
-                        dx = xw[b] - xsh
-                        dx -= box * math.floor(dx / box + 0.5)
-                        r2 = dx * dx + dy * dy
-                        if r2 >= rc2:
-                            continue
-                        rho = math.sqrt(r2) / (0.5 * (d[a] + d[b]))
-                        q = int((rho - e0) / width) if rho >= e0 else -1
-                        if q >= 0 and q < nsh:
-                            row[q] += df[a] * df[b]
-                            row[nsh + q] += 1.0
+                ysh = ya + kimg * box
+                c0 = int(math.floor((xsh - w) / cw))
+                ncol = min(int(math.floor((xsh + w) / cw)) - c0 + 1, nc)
+                m0 = c0 % nc
+                n1 = min(ncol, nc - m0)  # columns before the wrap in x
+                for lo, hi in (
+                    (start[r * nc + m0], start[r * nc + m0 + n1]),
+                    (start[r * nc], start[r * nc + ncol - n1]),
+                ):
+                    if dcy == 0:
+                        lo = max(lo, pa + 1)  # a's row: each pair once, from the earlier grain
+                    if hi > lo:
+                        _run_sums(
+                            lo, hi, xs, ys, ds, dfs, xsh, ysh, ds[pa], dfs[pa], box, inv_box,
+                            rc2, e0, width, nsh, row, qb,
+                        )  # fmt: skip
 
 
 def pair_step_sums(X, Y, F, deltas, box, edges, D=None, cells: bool = True) -> np.ndarray:
     """Per-step shell sums of grain-force fluctuations, shape ``(n_steps, 2 * n_shells + 2)``.
 
-    ``X, Y, F``: positions and grain forces ``(n_steps, N)``; ``D`` diameters ``(n_steps, N)``
+    ``X, Y, F``: positions (``0 <= y < L``, the box the simulation wraps them into; x
+    periodic) and grain forces ``(n_steps, N)``; ``D`` diameters ``(n_steps, N)``
     (default 1: then rho = r); ``deltas``: Lees-Edwards offsets ``(n_steps,)``
     (``gamma_dot L t mod L``, 0 for unsheared runs); ``edges`` from :func:`shell_edges`
     (uniform). ``df = F - (that step's mean of F)``. Columns: ``A_k = sum df_a df_b`` per

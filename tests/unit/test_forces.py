@@ -5,6 +5,8 @@ import itertools
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from granular.observables import force_correlation as forces
 
@@ -94,20 +96,98 @@ def test_sum_rule_over_all_pairs():
     assert np.sum(K[ok] * (C[ok] - 1 / (n - 1))) == pytest.approx(-n / 2, rel=1e-10)
 
 
-def test_cell_list_equals_all_pairs():
-    """The cell list (used when the box holds >= 5 cells of rcut/2) visits every pair within
-    the last shell exactly once, across the Lees-Edwards boundary too."""
+def _shell_sums_both_ways(X, Y, F, deltas, box, edges, D):
+    """pair_step_sums with the cell list (asserted to be used) and over all pairs."""
+    rcut = edges[-1] * D.max()
+    assert int(forces.CELL_SPLIT * box // rcut) >= 2 * forces.CELL_SPLIT + 1
+    a = forces.pair_step_sums(X, Y, F, deltas, box, edges, D, cells=True)
+    b = forces.pair_step_sums(X, Y, F, deltas, box, edges, D, cells=False)
+    return a, b
+
+
+def _assert_same_sums(a, b, nsh):
+    # pair counts exactly; the sums of df_a df_b up to the order of the additions
+    assert np.array_equal(a[:, nsh : 2 * nsh], b[:, nsh : 2 * nsh])
+    assert a == pytest.approx(b, rel=1e-10, abs=1e-9)
+
+
+@pytest.mark.parametrize("box", [60.0, 19.0])  # many cells; the fewest (7 rows) for rcut 7.96
+def test_cell_list_equals_all_pairs(box):
+    """The cell list visits every pair within the last shell exactly once, across the
+    Lees-Edwards boundary too."""
     rng = np.random.default_rng(9)
-    box, S, n = 60.0, 3, 1200
+    S = 3
+    n = int(box * box / 3)
     X, Y = rng.uniform(0, box, (S, n)), rng.uniform(0, box, (S, n))
     D = rng.uniform(0.8, 1.2, (S, n))
     F = rng.exponential(1.0, (S, n))
-    deltas = np.array([0.0, 17.3, 59.1])
+    deltas = np.array([0.0, 0.283 * box, 0.985 * box])
     edges = forces.shell_edges(box, 1.224)
-    assert int(2 * box // (edges[-1] * D.max())) >= 5  # the cell list is really used
-    a = forces.pair_step_sums(X, Y, F, deltas, box, edges, D, cells=True)
-    b = forces.pair_step_sums(X, Y, F, deltas, box, edges, D, cells=False)
-    assert a == pytest.approx(b, rel=1e-10, abs=1e-9)
+    a, b = _shell_sums_both_ways(X, Y, F, deltas, box, edges, D)
+    _assert_same_sums(a, b, edges.size - 1)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    box_over_rcut=st.floats(7.0 / 3.0 + 1e-6, 6.0),
+    delta_frac=st.one_of(st.just(0.0), st.floats(0.0, 1.0)),
+    width=st.sampled_from([1.0, 0.5, 0.25]),
+    offset=st.sampled_from([0.0, 0.3]),
+)
+def test_cell_list_equals_all_pairs_property(seed, box_over_rcut, delta_frac, width, offset):
+    """Any box the cell list takes, any Lees-Edwards offset, shifted or narrower shells:
+    the same pair counts and sums as all pairs. A third of the grains sit in pairs that
+    straddle the y boundary (b's Lees-Edwards image within rcut of a), some of them also
+    across the x boundary; x is also given outside [0, L) (y stays in the box, as the
+    simulation writes it: a y outside would need the Lees-Edwards shift of x with it)."""
+    rng = np.random.default_rng(seed)
+    rho_max = 4.5
+    d_max = 1.2
+    rcut = rho_max * d_max
+    box = box_over_rcut * rcut
+    delta = delta_frac * box
+    n = int(min(box * box / 4, 300))
+    X, Y = rng.uniform(0, box, (1, n)), rng.uniform(0, box, (1, n))
+    D = rng.uniform(0.8, d_max, (1, n))
+    D[0, 0] = d_max  # rcut = rho_max d_max exactly
+    m = n // 6
+    # pairs across the top edge: a near y = L, b near y = 0 at (x_a - delta + dx) mod L,
+    # so that b's image (x_b + delta, y_b + L) is (dx, dy) from a, |(dx, dy)| < rcut
+    ya = box - rng.uniform(0, 0.5 * rcut, m)
+    yb = rng.uniform(0, 0.5 * rcut, m)
+    xa = rng.uniform(0, box, m)
+    xa[: m // 2] = rng.uniform(0, 0.5 * rcut, m // 2)  # near x = 0 too
+    xb = (xa - delta + rng.uniform(-0.5 * rcut, 0.5 * rcut, m)) % box
+    X[0, :m], Y[0, :m], X[0, m : 2 * m], Y[0, m : 2 * m] = xa, ya, xb, yb
+    X = X + rng.integers(-1, 2, (1, n)) * box  # the same points, unwrapped in x
+    F = rng.exponential(1.0, (1, n))
+    edges = forces.shell_edges(box, d_max, width=width, offset=offset, rho_max=rho_max)
+    rcut = edges[-1] * D.max()
+    if not int(forces.CELL_SPLIT * box // rcut) >= 2 * forces.CELL_SPLIT + 1:
+        return  # shells ending below rho_max: rcut shrank, the box still takes cells
+    a, b = _shell_sums_both_ways(X, Y, F, np.array([delta]), box, edges, D)
+    _assert_same_sums(a, b, edges.size - 1)
+    assert b[0, edges.size - 1 : 2 * (edges.size - 1)].sum() > 0  # some pairs in the shells
+
+
+def test_cell_list_counts_boundary_pairs_once():
+    """Two grains close only through the Lees-Edwards image across the y boundary (and the x
+    boundary): one pair, in the shell of their image distance, with the cell list used."""
+    box, delta = 40.0, 13.0
+    edges = forces.shell_edges(box, 1.0)
+    nsh = edges.size - 1
+    # a at (0.2, 39.9); b's image (x_b + delta, y_b + L) = (39.9 - 40 + ..., ) : put b at
+    # y = 0.5, x = (0.2 - delta - 0.3) mod L, so that the image is (-0.3, 0.6) from a
+    X = np.array([[0.2, (0.2 - delta - 0.3) % box, 20.0]])
+    Y = np.array([[39.9, 0.5, 20.0]])
+    F = np.array([[1.0, 2.0, 3.0]])
+    D = np.ones_like(X)
+    a, b = _shell_sums_both_ways(X, Y, F, np.array([delta]), box, edges, D)
+    k = shell_of(edges, np.hypot(0.3, 0.6))
+    assert a[0, nsh : 2 * nsh].tolist() == [1.0 if q == k else 0.0 for q in range(nsh)]
+    assert a[0, k] == pytest.approx((1.0 - 2.0) * (2.0 - 2.0) + 0.0)
+    _assert_same_sums(a, b, nsh)
 
 
 def ar1(rng, n, phi, n_series=1):
