@@ -125,8 +125,18 @@ def explicit_geometric_sum(r: float, L: int) -> float:
 
 
 def explicit_double_sum(r: float, q: float, L: int) -> float:
-    """``sum_{l=1}^{L} sum_{i=0}^{l} q^i r^(l-i)`` for integer L, term by term."""
-    return float(sum(q**i * r ** (l - i) for l in range(1, int(L) + 1) for i in range(l + 1)))
+    """``sum_{l=1}^{L} sum_{i=0}^{l} q^i r^(l-i)`` for integer L: the inner sums
+    ``T_l = sum_{i=0}^{l} q^i r^(l-i)`` by their recurrence ``T_l = r T_{l-1} + q^l``
+    (``T_0 = 1``), O(L) operations instead of the O(L^2) terms."""
+    r, q = float(r), float(q)
+    total = 0.0
+    t = 1.0  # T_0
+    ql = 1.0  # q^l
+    for _ in range(int(L)):
+        ql *= q
+        t = r * t + ql
+        total += t
+    return total
 
 
 def network_rates(Phi: float, Psi: float, z: float) -> tuple[float, float]:

@@ -38,6 +38,15 @@ def test_closed_double_sum_equals_explicit(L):
         assert fn.double_sum(r, q, L) == pytest.approx(want, rel=1e-7, abs=1e-8), (r, q)
 
 
+@pytest.mark.parametrize("L", [12, 25, 40])
+def test_explicit_double_sum_at_long_chains(L):
+    """The module's recurrence against the term-by-term sum where the terms are many and,
+    for negative bases, alternate in sign."""
+    for r, q in itertools.product(BASES, BASES):
+        want = _double(r, q, L)
+        assert fn.explicit_double_sum(r, q, L) == pytest.approx(want, rel=1e-12, abs=1e-12)
+
+
 def test_limits_by_hand():
     assert fn.geometric_sum(1.0, 4.5) == pytest.approx(4.5)  # r = 1: L
     assert fn.double_sum(1.0, 1.0, 3) == pytest.approx(2 + 3 + 4)  # sum (l + 1)
