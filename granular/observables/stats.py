@@ -222,12 +222,14 @@ def blocking_curve(x) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(sizes), np.asarray(errs)
 
 
-def jacobian(func, m: np.ndarray, scale: np.ndarray) -> np.ndarray:
+def jacobian(func, m: np.ndarray, scale: np.ndarray, n_out: int | None = None) -> np.ndarray:
     """Central-difference Jacobian ``(n_out, k)`` of ``func`` (length-k means -> 1-D array of
     n_out values) at ``m``; steps ``1e-6 (|m_k| + scale_k)``. A column with a zero step (a
-    constant series) stays 0: it contributes nothing to the influence series."""
-    f0 = np.atleast_1d(np.asarray(func(m), dtype=float))
-    J = np.zeros((f0.size, m.size))
+    constant series) stays 0: it contributes nothing to the influence series. ``n_out``, if
+    the caller knows it, spares the evaluation of ``func(m)`` that only counts the outputs."""
+    if n_out is None:
+        n_out = np.atleast_1d(np.asarray(func(m), dtype=float)).size
+    J = np.zeros((n_out, m.size))
     for k in range(m.size):
         h = 1e-6 * (abs(m[k]) + scale[k])
         if h == 0.0 or not np.isfinite(h):
@@ -244,7 +246,7 @@ def jacobian(func, m: np.ndarray, scale: np.ndarray) -> np.ndarray:
 
 def _gradient(func, m: np.ndarray, scale: np.ndarray) -> np.ndarray:
     """Central-difference gradient of the scalar ``func`` at ``m`` (:func:`jacobian`)."""
-    return jacobian(lambda v: [float(func(v))], m, scale)[0]
+    return jacobian(lambda v: [float(func(v))], m, scale, n_out=1)[0]
 
 
 def influence(func, X) -> tuple[np.ndarray, np.ndarray]:
@@ -258,7 +260,7 @@ def influence(func, X) -> tuple[np.ndarray, np.ndarray]:
     value = np.atleast_1d(np.asarray(func(m), dtype=float))
     if X.shape[0] < 2 or not np.any(np.isfinite(value)):
         return value, np.full((X.shape[0], value.size), math.nan)
-    J = jacobian(func, m, X.std(axis=0))
+    J = jacobian(func, m, X.std(axis=0), n_out=value.size)
     return value, (X - m) @ J.T
 
 
