@@ -1,10 +1,15 @@
-"""CPU and wall time of a finished study, by stage, from Snakemake's ``benchmark:`` files.
+"""CPU and wall time of a finished study, by stage, from its jobs' logs and ``benchmark:`` files.
 
     python benchmarks/study_cpu.py [RESULTS_DIR] [--markdown]
 
 Every rule of the workflow writes ``<results_dir>/benchmarks/<rule>/...tsv`` (Snakemake's
-columns: ``s`` wall seconds, ``cpu_time`` user + system CPU seconds of the job's processes).
-The rules are grouped into the stages of the study:
+columns: ``s`` wall seconds, ``cpu_time`` user + system CPU seconds of the job's processes)
+and ``<results_dir>/logs/<rule>/...log`` (the same path), whose last line, from every
+``granular`` command that succeeds, is its own CPU count (``granular.cli.usage_line``:
+the process from its start, interpreter and imports included). The logs' count is used
+where present: the benchmark files sample a job every 0.5 s for 30 s, then every 30 s, and
+miss what a job spent after its last sample (up to 30 s of a job of 20 s), so they
+undercount the longer jobs most; both are printed. The rules are grouped into the stages:
 
 * ``simulate``: the cells, their extra seeds and the elastic equilibrium runs (those at
   several dt and the N series' runs too, when on);
@@ -16,10 +21,9 @@ Each stage's CPU is also given per job and as a ratio to the simulation CPU (``s
 ``sweep``): issue 10 asks for a reduce / simulate ratio under 0.25 (benchmarks/bench_reduce.py
 measures it per run, for a dilute and a dense cell, against another version).
 
-The scheduler's own CPU (Snakemake's process, not its jobs) is not in the benchmark files,
-nor is a job's CPU after the last of Snakemake's samples of it (every 0.5 s, every 30 s after
-30 s): when the study ran under ``benchmarks/time_study.py``, its ``study_time.json`` (the
-whole run's CPU, Snakemake's own process's, and the jobs') adds those rows.
+The scheduler's own CPU (Snakemake's process, not its jobs) is in neither: when the study
+ran under ``benchmarks/time_study.py``, its ``study_time.json`` (the whole run's CPU,
+Snakemake's own process's, and the jobs') adds those rows.
 """
 
 from __future__ import annotations
@@ -27,6 +31,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import re
 import sys
 from pathlib import Path
 
@@ -104,26 +109,49 @@ def stale(f: Path, root: Path | None = None) -> bool:
     return False
 
 
+USAGE = re.compile(r"^granular \S+: done in [0-9.]+ s wall, ([0-9.]+) s CPU$", re.M)
+
+
+def log_cpu(log: Path) -> float | None:
+    """CPU [s] of the ``granular`` commands of one job, from the last line each prints on
+    success (``granular.cli.usage_line``) in the job's log; None without such a line."""
+    try:
+        found = USAGE.findall(log.read_text(errors="replace"))
+    except OSError:
+        return None
+    return sum(float(x) for x in found) if found else None
+
+
 def stage_totals(results: Path) -> dict[str, dict[str, float]]:
-    """``{stage: {"jobs", "wall_s", "cpu_s"}}`` over ``results/benchmarks/**.tsv`` (less the
-    :func:`stale` files, reported on stderr)."""
-    out = {s: {"jobs": 0, "wall_s": 0.0, "cpu_s": 0.0} for s in ORDER}
+    """``{stage: {"jobs", "wall_s", "cpu_s", "bench_cpu_s", "counted"}}`` over
+    ``results/benchmarks/**.tsv`` (less the :func:`stale` files, reported on stderr).
+
+    ``bench_cpu_s``: the benchmark files' CPU. ``cpu_s``: each job's CPU as its ``granular``
+    commands counted it themselves (the job's log, ``logs/<same path>.log``; ``counted`` jobs
+    had it), else its benchmark file's. The files sample a job every 0.5 s for its first
+    30 s, every 30 s after that, so they miss the CPU after the last sample: up to 30 s of a
+    job that ran 20 s."""
+    out = {s: {"jobs": 0, "wall_s": 0.0, "cpu_s": 0.0, "bench_cpu_s": 0.0, "counted": 0}
+           for s in ORDER}  # fmt: skip
     n_stale = 0
     unknown: set[str] = set()
     for f in sorted((results / "benchmarks").rglob("*.tsv")):
         if stale(f, results / "benchmarks"):
             n_stale += 1
             continue
-        rule = f.relative_to(results / "benchmarks").parts[0]
-        if rule.endswith(".tsv"):
-            rule = rule[: -len(".tsv")]
+        rel = f.relative_to(results / "benchmarks")
+        rule = rel.parts[0].removesuffix(".tsv")
         stage = STAGES.get(rule, "collect/figures")
         if rule not in STAGES and rule not in COLLECT_RULES:
             unknown.add(rule)
         wall, cpu = read_benchmark(f)
-        out[stage]["jobs"] += 1
-        out[stage]["wall_s"] += wall
-        out[stage]["cpu_s"] += cpu
+        own = log_cpu((results / "logs" / rel).with_suffix(".log"))
+        v = out[stage]
+        v["jobs"] += 1
+        v["wall_s"] += wall
+        v["bench_cpu_s"] += cpu
+        v["cpu_s"] += cpu if own is None else own
+        v["counted"] += own is not None
     if unknown:  # a new rule: say where it was counted, so that the table stays honest
         print(f"study_cpu: rules not in STAGES counted as collect/figures: "
               f"{', '.join(sorted(unknown))}", file=sys.stderr)  # fmt: skip
@@ -150,13 +178,12 @@ def main(argv=None) -> int:
     if timing.is_file():
         t = json.loads(timing.read_text())
         extra = [
-            ("jobs' CPU the benchmark files miss (after each job's last sample)",
-             t["jobs_cpu_s"] - cpu_all),
+            ("the jobs' shells and CPU not counted above", t["jobs_cpu_s"] - cpu_all),
             ("Snakemake's own process (scheduling, job threads, benchmark sampling)",
              t["scheduler_cpu_s"]),
             (f"whole run ({TIMING}: {t['wall_s'] / 60:.1f} min wall)", t["cpu_total_s"]),
         ]  # fmt: skip
-    # shares of the whole run's CPU where it is known, else of the benchmark files' sum
+    # shares of the whole run's CPU where it is known, else of the jobs' sum
     denom = extra[-1][1] if extra else cpu_all
 
     def per_job(v):
@@ -169,26 +196,31 @@ def main(argv=None) -> int:
         return f"{100 * cpu / denom:.0f} %" if denom else "-"
 
     if a.markdown:
-        print("| stage | jobs | CPU (min) | CPU per job (s) | job wall (min) | share of CPU "
-              "| CPU / simulate CPU |")  # fmt: skip
-        print("| --- | --- | --- | --- | --- | --- | --- |")
+        print("| stage | jobs | CPU (min) | benchmark files' CPU (min) | CPU per job (s) "
+              "| job wall (min) | share of CPU | CPU / simulate CPU |")  # fmt: skip
+        print("| --- | --- | --- | --- | --- | --- | --- | --- |")
         for s in ORDER:
             v = tot[s]
             print(
-                f"| {s} | {v['jobs']} | {v['cpu_s'] / 60:.1f} | {per_job(v):.2f} "
-                f"| {v['wall_s'] / 60:.1f} | {share(v['cpu_s'])} | {to_sim(v)} |"
+                f"| {s} | {v['jobs']} | {v['cpu_s'] / 60:.1f} | {v['bench_cpu_s'] / 60:.1f} "
+                f"| {per_job(v):.2f} | {v['wall_s'] / 60:.1f} | {share(v['cpu_s'])} "
+                f"| {to_sim(v)} |"
             )
         for name, cpu in extra:
-            print(f"| {name} | | {cpu / 60:.1f} | | | {share(cpu)} | |")
+            print(f"| {name} | | {cpu / 60:.1f} | | | | {share(cpu)} | |")
     else:
         for s in ORDER:
             v = tot[s]
             print(
-                f"{s:16s} {v['jobs']:5d} jobs  CPU {v['cpu_s'] / 60:7.2f} min  "
-                f"{per_job(v):6.2f} s/job  / simulate {to_sim(v)}"
+                f"{s:16s} {v['jobs']:5d} jobs  CPU {v['cpu_s'] / 60:7.2f} min "
+                f"(benchmark files {v['bench_cpu_s'] / 60:7.2f})  {per_job(v):6.2f} s/job  "
+                f"/ simulate {to_sim(v)}"
             )
         for name, cpu in extra:
             print(f"{name}: {cpu / 60:.2f} CPU-min")
+    uncounted = sum(v["jobs"] - v["counted"] for v in tot.values())
+    if uncounted:
+        print(f"\n{uncounted} jobs' logs have no CPU line: their benchmark files' CPU is used")
     if sim:
         print(f"\nreduce CPU / simulation CPU (cells + sweep) = {tot['reduce']['cpu_s'] / sim:.2f}")
     return 0

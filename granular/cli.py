@@ -12,7 +12,9 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import resource
 import sys
+import time
 
 from granular import __version__
 from granular.errors import EXIT_SIGNAL, EXIT_USER, UserError
@@ -64,13 +66,28 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     return parser
 
 
+def usage_line(command: str, wall_s: float) -> str:
+    """The last line a successful command prints on stderr: its wall time since the command
+    started [s] and the CPU of this process since it started, interpreter and imports
+    included, plus any children it waited for (user + system) [s]. The study's logs end with
+    it, so that benchmarks/study_cpu.py counts each job's CPU exactly (Snakemake's benchmark
+    files sample a job only every 0.5-30 s and miss what it spent after the last sample)."""
+    ru = [resource.getrusage(w) for w in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)]
+    cpu = sum(r.ru_utime + r.ru_stime for r in ru)
+    return f"granular {command}: done in {wall_s:.2f} s wall, {cpu:.2f} s CPU"
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     only = next((a for a in argv if not a.startswith("-")), None)
     parser = build_parser(only if only in COMMANDS else None)
     args = parser.parse_args(argv)
+    t0 = time.perf_counter()
     try:
-        return int(args._main(args) or 0)
+        rc = int(args._main(args) or 0)
+        if rc == 0:
+            print(usage_line(args.command, time.perf_counter() - t0), file=sys.stderr)
+        return rc
     except UserError as exc:
         print(f"granular {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_USER

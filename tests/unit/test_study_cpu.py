@@ -34,15 +34,36 @@ def test_stages_and_stale_layouts(tmp_path):
     _bench(tmp_path, "size_reduce/N=1000/e=0/nu=0.79/dt=0.002.tsv", 1.0, 0.25, 60)
     _bench(tmp_path, "collect.tsv", 1.0, 1.0, 300)
     tot = stage_totals(tmp_path)
-    assert tot["simulate"] == {"jobs": 2, "wall_s": 14.0, "cpu_s": 12.0}
-    assert tot["sweep"] == {"jobs": 1, "wall_s": 2.0, "cpu_s": 2.0}
-    assert tot["reduce"] == {"jobs": 4, "wall_s": 10.0, "cpu_s": 4.0 + 0.5 + 2.0 + 0.25}
-    assert tot["collect/figures"] == {"jobs": 1, "wall_s": 1.0, "cpu_s": 1.0}
+    no_logs = {"counted": 0}
+    assert tot["simulate"] == {"jobs": 2, "wall_s": 14.0, "cpu_s": 12.0, "bench_cpu_s": 12.0,
+                               **no_logs}  # fmt: skip
+    assert tot["sweep"] == {"jobs": 1, "wall_s": 2.0, "cpu_s": 2.0, "bench_cpu_s": 2.0, **no_logs}
+    cpu = 4.0 + 0.5 + 2.0 + 0.25
+    assert tot["reduce"] == {"jobs": 4, "wall_s": 10.0, "cpu_s": cpu, "bench_cpu_s": cpu,
+                             **no_logs}  # fmt: skip
+    assert tot["collect/figures"]["cpu_s"] == 1.0
+
+
+def test_a_jobs_own_cpu_line_wins_over_its_benchmark_file(tmp_path):
+    """The last line of a granular command (granular.cli.usage_line) in the job's log is its
+    CPU; the sampled benchmark file's (which misses the tail of a job) is kept beside it."""
+    from granular.cli import usage_line
+
+    _bench(tmp_path, "simulate/e=0.5/nu=0.7/dt=0.001.tsv", 20.0, 15.0, 100)
+    _bench(tmp_path, "simulate/e=0.5/nu=0.7/dt=0.002.tsv", 5.0, 4.0, 100)
+    log = tmp_path / "logs/simulate/e=0.5/nu=0.7/dt=0.001.log"
+    log.parent.mkdir(parents=True)
+    line = usage_line("simulate", 20.0)
+    cpu = float(line.split(", ")[1].split()[0])
+    log.write_text("granular simulate: 20000 steps in 19.8 s\n" + line + "\n")
+    tot = stage_totals(tmp_path)["simulate"]
+    assert tot["counted"] == 1 and tot["bench_cpu_s"] == 19.0
+    assert tot["cpu_s"] == cpu + 4.0
 
 
 def test_whole_run_rows_from_time_study(tmp_path, capsys):
-    """With benchmarks/time_study.py's study_time.json, the table adds the jobs' CPU that the
-    benchmark files miss (the jobs' total less their sum) and Snakemake's own process."""
+    """With benchmarks/time_study.py's study_time.json, the table adds the jobs' CPU not in
+    their counts (the jobs' total less their sum) and Snakemake's own process."""
     import json
 
     from benchmarks.study_cpu import main
@@ -53,7 +74,7 @@ def test_whole_run_rows_from_time_study(tmp_path, capsys):
     (tmp_path / "benchmarks" / "study_time.json").write_text(json.dumps(t))
     assert main([str(tmp_path)]) == 0
     out = capsys.readouterr().out
-    assert "miss (after each job's last sample): 0.40 CPU-min" in out  # (90 - 66) s
+    assert "the jobs' shells and CPU not counted above: 0.40 CPU-min" in out  # (90 - 66) s
     assert "Snakemake's own process (scheduling, job threads, benchmark sampling): 0.50" in out
     assert "reduce CPU / simulation CPU (cells + sweep) = 0.10" in out
 
