@@ -79,10 +79,15 @@ def tiny_study(tmp_path_factory):
 def test_collect_writes_every_table_it_is_asked_for(tiny_study, tmp_path):
     root, eq, cells = tiny_study
     t = tmp_path
-    ok(cli("collect", "--cells", *cells, "--equilibrium", eq / "observables.json",
-           "--xi-estimator", "chem", "--out-observables", t / "obs.csv",
-           "--out-collapse", t / "collapse.csv", "--out-equilibrium", t / "eq.csv",
-           "--out-collapse-stats", t / "stats.csv"))  # fmt: skip
+    r = ok(cli("collect", "--cells", *cells, "--equilibrium", eq / "observables.json",
+               "--xi-estimator", "chem", "--out-observables", t / "obs.csv",
+               "--out-collapse", t / "collapse.csv", "--out-equilibrium", t / "eq.csv",
+               "--out-collapse-stats", t / "stats.csv"))  # fmt: skip
+    # the last stderr line is the command's own CPU count, in the form study_cpu reads
+    from benchmarks.study_cpu import USAGE
+
+    last = r.stderr.strip().splitlines()[-1]
+    assert last.startswith("granular collect: done in") and float(USAGE.match(last)[1]) > 0
     obs = rows(t / "obs.csv")
     assert sorted(float(r["e"]) for r in obs) == [0.0, 0.5]
     assert {float(r["nu"]) for r in obs} == {0.7}
