@@ -12,7 +12,7 @@ warm (a stale cache would otherwise count its compilation).
 
 Reported per cell: the simulation CPU, the median reduce CPU and their ratio; and the reduce
 CPU per run when one process reduces ``BATCH`` runs (``granular reduce RUN RUN RUN``, as the
-workflow's reduce_cell rules do with the dt of a cell: the start-up is paid once). With
+workflow's reduce_nu rules do with every run at a nu: the start-up is paid once). With
 ``--baseline DIR`` (a checkout of another version, e.g. ``git worktree add /tmp/old HEAD~3``:
 DIR holds its ``granular`` package) that version simulates the same cell too (its tables
 must equal this version's) and its ``granular reduce`` runs on this version's run, interleaved
