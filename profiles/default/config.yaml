@@ -6,3 +6,9 @@ printshellcmds: true     # show each `granular ...` command as it starts
 keep-going: false        # stop at the first failed job
 latency-wait: 60         # seconds to wait for outputs on slow (network) file systems
 show-failed-logs: true   # print the log of a failed job
+# Snakemake's default (ilp) builds and solves an integer program (pulp + CBC) every time it
+# picks jobs; with the study's ~400 jobs ready at once that cost ~2.4 s of its CPU per job
+# picked (9.2 CPU-min for the first 228 of 453 jobs, half a core, measured 2026-12-18 by
+# py-spy and benchmarks/time_study.py). The study's jobs are all one thread with no temp
+# files to weigh, so the greedy pick loses nothing.
+scheduler: greedy
