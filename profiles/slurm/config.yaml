@@ -45,6 +45,7 @@ rerun-incomplete: true     # a job killed mid-way (outputs flagged incomplete) i
 printshellcmds: true
 show-failed-logs: true
 retries: 1                 # a failed job (e.g. killed at its time limit) is retried once
+scheduler: greedy          # the ilp default solves an integer program per pick (profiles/default)
 # No default-resources here: every submitted rule sets runtime and mem_mb itself, and a
 # workflow profile's `default-resources` would replace a site profile's whole list
 # (partition, account). Per-rule overrides of the workflow's requests (minutes / MB), e.g.
