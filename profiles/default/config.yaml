@@ -12,8 +12,10 @@ show-failed-logs: true   # print the log of a failed job
 # py-spy and benchmarks/time_study.py). The study's jobs are all one thread with no temp
 # files to weigh, so the greedy pick loses nothing.
 scheduler: greedy
-# The default 100/1s makes the scheduler loop set a fresh 1 s timer at every pass, and every
-# finished job starts one more such chain: after k jobs it passes k times a second over all
-# ready jobs (155 timer threads after 156 jobs, 35 % of a core; py-spy, 2026-12-18). A
-# limit one never reaches locally, with an hour's span, leaves the passes to job ends.
-max-jobs-per-timespan: 10000/1h
+# The default 100/1s makes the scheduler loop set a fresh timer of that span at every pass,
+# and every finished job starts one more such chain: after k jobs it passes k times per span
+# over all ready jobs (155 timer threads after 156 jobs, 35 % of a core; py-spy, 2026-12-18).
+# A 10 s span cuts those passes tenfold (Snakemake's own CPU 8.8 -> 4.5 s on 200 jobs of
+# 0.5 s); a longer one would hold Snakemake up at exit, which waits for its timers (an hour's
+# span kept a finished study waiting). The limit itself is never reached locally.
+max-jobs-per-timespan: 10000/10s

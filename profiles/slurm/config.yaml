@@ -46,7 +46,7 @@ printshellcmds: true
 show-failed-logs: true
 retries: 1                 # a failed job (e.g. killed at its time limit) is retried once
 scheduler: greedy          # the ilp default solves an integer program per pick (profiles/default)
-max-jobs-per-timespan: 300/1m  # not 100/1s: every 1 s timer chain adds scheduler passes (profiles/default)
+max-jobs-per-timespan: 50/10s  # not 100/1s: each 1 s timer chain adds passes (profiles/default)
 # No default-resources here: every submitted rule sets runtime and mem_mb itself, and a
 # workflow profile's `default-resources` would replace a site profile's whole list
 # (partition, account). Per-rule overrides of the workflow's requests (minutes / MB), e.g.
