@@ -39,6 +39,9 @@ VARIANTS = {
     "no_warm_start": {"warm_start": False},
     "no_sor": {"omega": 1.0},
 }
+DEFAULT_VARIANTS = list(VARIANTS)
+# other over-relaxations of the large clusters' sweeps, on request (--variants omega_1.5 ...)
+VARIANTS.update({f"omega_{w}": {"omega": w} for w in (1.3, 1.5, 1.6, 1.7, 1.8, 1.9)})
 BASELINE = "baseline"
 
 
@@ -57,6 +60,16 @@ def prepare(e, nu, n, dt, strain, path, seed=0):
              step=eng.step)  # fmt: skip
 
 
+def default_omega() -> float:
+    """The run's default over-relaxation (granular.sim.params.RunParams.omega) of the
+    importable ``granular`` (1.5 before 2026-12-22, when RunParams did not own it here)."""
+    from dataclasses import fields
+
+    from granular.sim.params import RunParams
+
+    return next(f.default for f in fields(RunParams) if f.name == "omega")
+
+
 def worker(state, dt, nsteps, opts):
     """Time ``nsteps`` steps from the saved state with the importable ``granular``."""
     from granular.sim.engine import Engine
@@ -66,7 +79,7 @@ def worker(state, dt, nsteps, opts):
     except ImportError:
         from granular.sim.engine import SI_ITER, SI_UPD
     st = np.load(state)
-    kw = {"omega": 1.5, **opts}
+    kw = {"omega": default_omega(), **opts}
     v = Engine(st["x"], st["y"], st["vx"], st["vy"], st["d"], float(st["L"]), 1.0, dt,
                float(st["e"]), step=int(st["step"]), **kw)  # fmt: skip
     v.run(5)  # compiled kernels load from the cache; the first call builds the list
@@ -97,7 +110,7 @@ def main():
     ap.add_argument("--prepare", type=float, default=3.0)
     ap.add_argument("--strain", type=float, default=None, help="default: 2, 0.3 if nu >= 0.77")
     ap.add_argument("--reps", type=int, default=3)
-    ap.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
+    ap.add_argument("--variants", nargs="+", default=DEFAULT_VARIANTS, choices=list(VARIANTS))
     ap.add_argument("--baseline", default=None, help="checkout of the version to compare with")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import resource
 import sys
 import time
@@ -77,7 +78,22 @@ def usage_line(command: str, wall_s: float) -> str:
     return f"granular {command}: done in {wall_s:.2f} s wall, {cpu:.2f} s CPU"
 
 
+# OpenBLAS starts a pool of threads when numpy is imported, and they spin: ~0.15 s of CPU per
+# process on 2 cores (a tiny simulate, 1.0 -> 0.85 s CPU, measured 2026-12-22), i.e. about a
+# CPU-minute over the study's ~450 jobs. No command does large dense linear algebra (the
+# kernels call no BLAS; the fits are small), so one BLAS thread costs nothing. setdefault:
+# an OPENBLAS_NUM_THREADS (or OMP_NUM_THREADS, which OpenBLAS also reads) set by the user wins.
+BLAS_THREADS_DEFAULT = "1"
+
+
+def _one_blas_thread() -> None:
+    """Ask OpenBLAS for one thread unless the environment says otherwise (before numpy)."""
+    if "OMP_NUM_THREADS" not in os.environ:
+        os.environ.setdefault("OPENBLAS_NUM_THREADS", BLAS_THREADS_DEFAULT)
+
+
 def main(argv: list[str] | None = None) -> int:
+    _one_blas_thread()
     argv = list(sys.argv[1:] if argv is None else argv)
     only = next((a for a in argv if not a.startswith("-")), None)
     parser = build_parser(only if only in COMMANDS else None)

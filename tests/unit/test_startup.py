@@ -6,6 +6,8 @@ import os
 import subprocess
 import sys
 
+import pytest
+
 
 def _python(code: str) -> str:
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
@@ -61,3 +63,34 @@ def test_the_plain_import_can_be_chosen_by_environment():
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
     assert r.returncode == 0, r.stderr
     assert r.stdout.strip() == "True"
+
+
+_THREADS = (
+    "import os\n"
+    "from granular.cli import main\n"
+    "try:\n"
+    "    main(['--version'])\n"
+    "except SystemExit:\n"
+    "    pass\n"
+    "import numpy\n"  # OpenBLAS starts its thread pool here
+    "status = open('/proc/self/status').read()\n"
+    "print(status.split('Threads:')[1].split()[0], os.environ.get('OPENBLAS_NUM_THREADS'))\n"
+)
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/self/status"), reason="needs Linux /proc")
+def test_the_command_line_starts_numpy_with_one_blas_thread_unless_told_otherwise():
+    """granular.cli asks OpenBLAS for one thread before numpy loads (its idle pool costs
+    ~0.15 s of CPU per process); a user's OPENBLAS_NUM_THREADS or OMP_NUM_THREADS wins."""
+    blas = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS")
+    env = {k: v for k, v in os.environ.items() if k not in blas}
+
+    def run(extra):
+        out = subprocess.run(
+            [sys.executable, "-c", _THREADS], capture_output=True, text=True, env={**env, **extra}
+        )
+        return out.stdout.split()[-2:]  # after --version's own line
+
+    assert run({}) == ["1", "1"]  # the process's only thread: no BLAS pool
+    assert run({"OPENBLAS_NUM_THREADS": "2"}) == ["2", "2"]
+    assert run({"OMP_NUM_THREADS": "2"}) == ["2", "None"]

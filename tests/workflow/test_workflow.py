@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -101,14 +102,30 @@ def workdir(tmp_path: Path) -> Path:
     return tmp_path
 
 
-def snakemake(cwd: Path, *args: str, timeout: float = 300) -> subprocess.CompletedProcess:
-    """Run the snakemake CLI in ``cwd`` without the workflow profile."""
+# the snakemake script installed beside this interpreter, and a PATH without that directory:
+# an unactivated virtual environment (or a version manager's shims left out)
+BESIDE = Path(sys.executable).parent
+BARE_PATH = os.pathsep.join(
+    d for d in ("/usr/local/bin", "/usr/bin", "/bin") if Path(d).is_dir() and Path(d) != BESIDE
+)
+
+
+def snakemake(
+    cwd: Path, *args: str, timeout: float = 300, bare_path: bool = False
+) -> subprocess.CompletedProcess:
+    """Run the snakemake CLI in ``cwd`` without the workflow profile. ``bare_path``: run the
+    snakemake beside this interpreter with :data:`BARE_PATH`, as ``venv/bin/snakemake`` runs
+    from a shell where the environment is not activated."""
+    exe, env = SNAKEMAKE, None
+    if bare_path:
+        exe, env = str(BESIDE / "snakemake"), {**os.environ, "PATH": BARE_PATH}
     return subprocess.run(
-        [SNAKEMAKE, "--workflow-profile", "none", *args],
+        [exe, "--workflow-profile", "none", *args],
         cwd=cwd,
         capture_output=True,
         text=True,
         timeout=timeout,
+        env=env,
     )
 
 
@@ -533,7 +550,9 @@ def test_tiny_study_end_to_end(tmp_path):
     wd = workdir(tmp_path)
     (wd / "tiny.yaml").write_text(TINY)
     t0 = time.perf_counter()
-    r = snakemake(wd, "-j2", "--configfile", "tiny.yaml", timeout=600)
+    # as from an unactivated virtual environment: the jobs find the `granular` installed beside
+    # this snakemake (workflow/rules/common.smk), though it is not on the caller's PATH
+    r = snakemake(wd, "-j2", "--configfile", "tiny.yaml", timeout=600, bare_path=True)
     elapsed = time.perf_counter() - t0
     assert r.returncode == 0, (r.stdout + r.stderr)[-6000:]
     missing = [p for p in expected_outputs() if not (wd / p).is_file()]

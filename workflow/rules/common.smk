@@ -5,15 +5,19 @@
 import ast
 import hashlib
 import math
-import os
 from pathlib import Path
 
 import granular
 from granular.contracts import FIGURES
+from granular.study.job_path import interpreter_first
 from granular.study.plan import Plan, fmt, sweep_tol_factor
 from snakemake.utils import validate
 
 validate(config, schema="../schemas/config.schema.yaml")
+
+# every job runs the `granular` installed beside the Python that runs Snakemake (its scripts
+# directory first on the jobs' PATH): the one the rerun triggers below describe
+interpreter_first()
 
 # the root of every output path (config key results_dir): the quick config writes its own
 # tree, so a quick run never mixes its cells with the study's
