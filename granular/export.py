@@ -37,6 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
+from granular.atomic import replacing
 from granular.errors import UserError
 from granular.lees_edwards import offset_array
 
@@ -120,8 +121,7 @@ def frames(run_dir, forces: bool = False):
 def write_extxyz(run_dir, out_path, forces: bool = False) -> int:
     """Write every frame to one extended-XYZ file; returns the frame count."""
     nfr = 0
-    tmp = Path(str(out_path) + ".part")
-    with open(tmp, "w") as fh:
+    with replacing(out_path) as tmp, open(tmp, "w") as fh:
         for fr in frames(run_dir, forces):
             n = fr["x"].shape[0]
             L, xy = fr["L"], fr["xy"]
@@ -142,7 +142,6 @@ def write_extxyz(run_dir, out_path, forces: bool = False) -> int:
                 extra = f" {float(fr['force_sum'][k])!r}" if forces else ""
                 fh.write(f"X {row} {int(fr['id'][k])}{extra}\n")
             nfr += 1
-    tmp.replace(out_path)
     return nfr
 
 
@@ -155,8 +154,7 @@ def write_gsd(run_dir, out_path, forces: bool = False) -> int:
             "--format gsd needs the gsd package (pip install 'granular[viz]' or pip install gsd)"
         ) from None
     nfr = 0
-    tmp = Path(str(out_path) + ".part")
-    with gsd.hoomd.open(str(tmp), "w") as traj:
+    with replacing(out_path) as tmp, gsd.hoomd.open(str(tmp), "w") as traj:
         for fr in frames(run_dir, forces):
             n = fr["x"].shape[0]
             L, xy = fr["L"], fr["xy"]
@@ -195,7 +193,6 @@ def write_gsd(run_dir, out_path, forces: bool = False) -> int:
                 f.log["bonds/force"] = fr["contacts_force"]
             traj.append(f)
             nfr += 1
-    tmp.replace(out_path)
     return nfr
 
 
@@ -211,10 +208,7 @@ def export(run_dir, fmt: str, out_path=None, forces: bool = False) -> tuple[Path
     if not out.parent.is_dir():
         raise UserError(f"the directory of --out {str(out)!r} does not exist")
     writer = write_extxyz if fmt == "extxyz" else write_gsd
-    try:
-        return out, writer(run_dir, out, forces)
-    finally:
-        Path(str(out) + ".part").unlink(missing_ok=True)
+    return out, writer(run_dir, out, forces)
 
 
 __all__ = ["export", "frames", "tilt", "wrap_into_cell", "FORMATS"]

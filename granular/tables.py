@@ -28,6 +28,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from granular import __version__
+from granular.atomic import remove_quietly, temporary
 from granular.contracts import STRESS_COLUMNS, TABLE_UNITS
 from granular.errors import UserError
 
@@ -138,7 +139,8 @@ class TableWriter:
     Rows are appended as dicts of equal-length arrays (:meth:`append`); they are flushed as
     one row group once ``row_group_rows`` rows have accumulated, so row groups stay large.
     Use as a context manager: the file appears under its final name only on a clean exit;
-    an exception (or a kill) leaves at most a ``.part`` file, which is removed on exceptions.
+    an exception (or a kill) leaves at most its temporary (:mod:`granular.atomic`), which is
+    removed on exceptions.
     """
 
     def __init__(self, path, table: str, metadata: dict[bytes, bytes], row_group_rows=1 << 20):
@@ -146,7 +148,7 @@ class TableWriter:
         self.table = table
         self.schema = SCHEMAS[table].with_metadata(metadata)
         self.row_group_rows = int(row_group_rows)
-        self._tmp = self.path.with_name(self.path.name + ".part")
+        self._tmp = temporary(self.path)
         self._buf: list[dict] = []
         self._nbuf = 0
         self._writer = None
@@ -160,7 +162,7 @@ class TableWriter:
                 compression="zstd",
                 use_dictionary=_DICT_COLUMNS[self.table] or False,
             )
-        except BaseException:  # e.g. a full disk: no .part left behind
+        except BaseException:  # e.g. a full disk: no temporary left behind
             self._discard()
             raise
         return self
@@ -186,17 +188,14 @@ class TableWriter:
         self._buf, self._nbuf = [], 0
 
     def _discard(self) -> None:
-        """Close and remove the ``.part`` file, whatever fails on the way (a full disk)."""
+        """Close and remove the temporary file, whatever fails on the way (a full disk)."""
         try:
             if self._writer is not None:
                 self._writer.close()
         except Exception:  # noqa: S110 - the original error is the one to report
             pass
         finally:
-            try:
-                self._tmp.unlink(missing_ok=True)
-            except OSError:
-                pass
+            remove_quietly(self._tmp)
 
     def __exit__(self, exc_type, exc, tb):
         if exc_type is None:

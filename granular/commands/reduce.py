@@ -19,7 +19,6 @@ error.
 
 from __future__ import annotations
 
-import contextlib
 import json
 import math
 import os
@@ -28,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from granular.atomic import is_temporary, replacing_all
 from granular.errors import UserError
 
 
@@ -65,33 +65,23 @@ def _jsonable(v):
     return v
 
 
-def _unlink_quietly(path: Path) -> None:
-    """Remove a temporary file; on a read-only filesystem even that fails (ignored)."""
-    with contextlib.suppress(OSError):
-        path.unlink(missing_ok=True)
-
-
 def write_json_files(files: dict) -> None:
     """Write several JSON files: each to a temporary file first, then all are renamed into
     place, so a failure while writing (a full disk) replaces none of them. On failure
     (UserError, one line naming the output file, not its temporary) no temporary file is
     left."""
-    tmps = {}
+    files = {Path(p): data for p, data in files.items()}
     current = next(iter(files), "")
     try:
-        for path, data in files.items():
-            current = path = Path(path)
-            tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-            tmps[path] = tmp
-            tmp.write_text(json.dumps(_jsonable(data), indent=1, allow_nan=False) + "\n")
-        for path, tmp in tmps.items():
-            current = path
-            os.replace(tmp, path)
+        with replacing_all(files) as tmps:
+            for (path, data), tmp in zip(files.items(), tmps, strict=True):
+                current = path
+                tmp.write_text(json.dumps(_jsonable(data), indent=1, allow_nan=False) + "\n")
     except OSError as exc:
-        for tmp in tmps.values():
-            _unlink_quietly(tmp)
+        # a failed rename names its output file; a failed write names the temporary
+        name = exc.filename if exc.filename and not is_temporary(exc.filename) else current
         raise UserError(
-            f"cannot write {str(current)!r} ({exc.strerror or type(exc).__name__})"
+            f"cannot write {str(name)!r} ({exc.strerror or type(exc).__name__})"
         ) from None
 
 

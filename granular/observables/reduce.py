@@ -536,6 +536,11 @@ def _corr_estimates(sampled, obs, dists, prefix, warnings=None):
     if warnings is not None:
         if res.blocks < forces.N_BLOCKS:
             warnings.append(f"{prefix}: errors from only {res.blocks} time blocks")
+        elif res.limited:
+            warnings.append(
+                f"{prefix}: its error is likely an underestimate: the time blocks are not long "
+                "against the correlation time of the force sums"
+            )
         if res.at_last_shell:
             warnings.append(
                 f"{prefix}: C_k > 3 sigma up to the last shell (rho = {res.kstar:g}): ell is "

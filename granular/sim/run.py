@@ -27,6 +27,7 @@ import numba
 import numpy as np
 
 from granular import __version__
+from granular.atomic import is_temporary, replacing
 from granular.contracts import (
     N_SF,
     SF_COMP,
@@ -116,9 +117,8 @@ def _series_columns(step0, ser_f, ser_i, shear_rate):
 
 
 def _write_json_atomic(path: Path, obj: dict) -> None:
-    tmp = path.with_name(path.name + ".part")
-    tmp.write_text(json.dumps(obj, indent=2, sort_keys=True, default=float) + "\n")
-    os.replace(tmp, path)
+    with replacing(path) as tmp:
+        tmp.write_text(json.dumps(obj, indent=2, sort_keys=True, default=float) + "\n")
 
 
 CHECKPOINT = "checkpoint.npz"
@@ -128,16 +128,11 @@ _ENGINE_ARRAYS = ("x", "y", "vx", "vy", "pi", "pj", "pairP", "pairAge", "disp", 
 
 
 def _save_checkpoint(path: Path, eng: Engine, state: dict) -> None:
-    """Engine arrays and loop bookkeeping, written atomically (tmp + rename)."""
-    tmp = path.with_name(path.name + ".tmp.npz")
+    """Engine arrays and loop bookkeeping, written atomically (granular.atomic; the
+    temporary keeps the .npz suffix, without which numpy.savez would append one)."""
     arrays = {k: getattr(eng, k) for k in _ENGINE_ARRAYS}
-    try:
+    with replacing(path, keep_suffix=True) as tmp:
         np.savez(tmp, step=eng.step, state=json.dumps(state, default=float), **arrays)
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):  # e.g. a full disk: no half-written checkpoint
-            tmp.unlink(missing_ok=True)
-        raise
 
 
 def _load_checkpoint(path: Path) -> tuple[dict, dict]:
@@ -452,6 +447,7 @@ def _start_or_resume(p: RunParams, ctx: dict, out: Path, resume: bool, log) -> d
     # an old run.json would mark stale tables complete; old observables describe another run
     stale = [out / "run.json", *(out / f"{t}.parquet" for t in TABLES)]
     stale += [f for g in DERIVED_GLOBS for f in out.glob(g)]
+    stale += [f for f in out.iterdir() if is_temporary(f)]  # left by a killed process
     for f in stale:
         f.unlink(missing_ok=True)
     loop = _new_loop(p.key_dict())

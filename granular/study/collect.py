@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from granular.atomic import replacing
 from granular.contracts import (
     EQUILIBRIUM_COLUMNS,
     ESTIMATORS,
@@ -183,12 +184,11 @@ def collapse_table(obs: pd.DataFrame, estimator: str = XI_HEADLINE) -> pd.DataFr
 
 
 def write_csv(df: pd.DataFrame, path) -> None:
-    """Write a table atomically (``.part`` then rename); NaN as an empty field."""
+    """Write a table atomically (granular.atomic); NaN as an empty field."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".part")
-    df.to_csv(tmp, index=False, float_format="%.10g")
-    tmp.replace(path)
+    with replacing(path) as tmp:
+        df.to_csv(tmp, index=False, float_format="%.10g")
 
 
 # ---------------------------------------------------------------- collapse statistics -----

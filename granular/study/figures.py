@@ -25,6 +25,7 @@ import matplotlib.ticker  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
+from granular.atomic import replacing  # noqa: E402
 from granular.contracts import ESTIMATORS, FIGURES, XI_FIGURES  # noqa: E402
 from granular.errors import UserError  # noqa: E402
 from granular.study.tables_io import column as col  # noqa: E402
@@ -45,9 +46,8 @@ def save(fig, out) -> list[Path]:
     out.parent.mkdir(parents=True, exist_ok=True)
     paths = [out.with_suffix(".png"), out.with_suffix(".pdf")]
     for p in paths:
-        tmp = p.with_name(p.stem + ".part" + p.suffix)
-        fig.savefig(tmp, dpi=150, bbox_inches="tight")
-        tmp.replace(p)
+        with replacing(p, keep_suffix=True) as tmp:  # savefig reads the format off the suffix
+            fig.savefig(tmp, dpi=150, bbox_inches="tight")
     plt.close(fig)
     return paths
 

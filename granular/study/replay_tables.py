@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from granular.atomic import replacing_all
 from granular.study.tables_io import CELL_MATCH, largest_enough, nearest_cell
 
 #: tolerances replayed (issue 16: 1e-2 ... 1e-8)
@@ -143,26 +144,17 @@ def own_errors(own: dict, scale_p: float = 1.0, scale_s: float = 1.0) -> dict:
 def write_tables(tables) -> list[Path]:
     """Write every ``(df, path, meta, float_format)`` of ``tables``: the CSV and the
     ``<stem>.json`` of ``meta`` beside it. All or none: every file goes to a temporary file
-    first, then all are renamed into place (each JSON before its CSV); on a failure before
-    the renames no temporary file is left and nothing is replaced. Raises OSError."""
+    first, then all are renamed into place (each JSON before its CSV; granular.atomic); on
+    a failure before the renames no temporary file is left and nothing is replaced. Returns
+    the paths written. Raises OSError."""
     import json
-    import os
 
-    tmps, done = [], []
-    try:
-        for df, path, meta, fmt in tables:
-            path = Path(path)
-            side = path.with_suffix(".json")
-            path.parent.mkdir(parents=True, exist_ok=True)
-            tj = side.with_name(f".{side.name}.{os.getpid()}.tmp")
-            tc = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-            tmps += [(tj, side), (tc, path)]
+    tables = [(df, Path(path), meta, fmt) for df, path, meta, fmt in tables]
+    finals = [p for _, path, _, _ in tables for p in (path.with_suffix(".json"), path)]
+    for _, path, _, _ in tables:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    with replacing_all(finals) as tmps:
+        for (df, _, meta, fmt), tj, tc in zip(tables, tmps[0::2], tmps[1::2], strict=True):
             tj.write_text(json.dumps(meta, indent=1, default=str) + "\n")
             df.to_csv(tc, index=False, float_format=fmt)
-        for tmp, final in tmps:
-            os.replace(tmp, final)
-            done.append(final)
-    finally:
-        for tmp, _ in tmps:
-            tmp.unlink(missing_ok=True)
-    return done
+    return finals

@@ -19,6 +19,7 @@ import pyarrow.parquet as pq
 import pytest
 from cli_helpers import cli, one_line_error, tables, wait_for
 
+from granular.atomic import PART, is_temporary
 from granular.sim.params import RunParams
 
 Q = ["--e", "0.5", "--nu", "0.5", "--dt", "1e-3", "--n-grains", "50", "--strain", "0.2",
@@ -378,7 +379,7 @@ def test_disk_full_is_one_line_and_leaves_no_part_files(small_fs):
             "--strain", "3", "--transient", "0.1", "--sample-every", "1e-3",
             "--progress-every", "0", "--out", out)  # fmt: skip
     one_line_error(r, 3, "No space left on device", "checkpoint")
-    assert not list(out.rglob("*.part")) and not list(out.rglob("*.tmp.npz"))
+    assert not [f for f in out.rglob("*") if is_temporary(f)]
     assert not (out / "run.json").exists()
 
 
@@ -389,7 +390,7 @@ def test_read_only_out(small_fs, two_runs):
     one_line_error(cli("simulate", *Q, "--out", small_fs / "new"), 2, "not writable")
     r = cli("reduce", cell, timeout=600)  # reduce --out on a read-only filesystem
     line = one_line_error(r, 2, "cannot write", "read-only")
-    assert "observables.json'" in line and ".tmp" not in line  # the output, not its temporary
+    assert "observables.json'" in line and PART not in line  # the output, not its temporary
 
 
 def test_corrupt_checkpoint_with_resume_starts_afresh(tmp_path):

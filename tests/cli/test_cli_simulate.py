@@ -9,6 +9,7 @@ import sys
 import pyarrow.parquet as pq
 import pytest
 
+from granular.atomic import is_temporary
 from granular.tables import SCHEMAS
 
 BAD = [
@@ -103,4 +104,4 @@ def test_outputs_follow_the_contract(tmp_path):
     g = pq.read_table(out / "grains.parquet").to_pandas()
     assert c.step.min() >= 250 and set(c.step) <= set(g.step)
     assert g.step.max() == 500  # the final state
-    assert (c.impulse > 0).all() and not list((out).glob("*.part"))
+    assert (c.impulse > 0).all() and not [f for f in out.rglob("*") if is_temporary(f)]

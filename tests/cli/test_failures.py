@@ -3,9 +3,12 @@ writes no table (issue 6)."""
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 
+from granular.atomic import is_temporary, temporary
 from granular.sim import run as simulation
 from granular.sim.engine import Engine
 from granular.sim.params import RunParams
@@ -37,7 +40,7 @@ def test_nan_stops_the_run_names_the_step_keeps_checkpoint(tmp_path, monkeypatch
     for name in ("series", "contacts", "grains"):
         assert not (tmp_path / f"{name}.parquet").exists()
     assert not (tmp_path / "run.json").exists()
-    assert not list((tmp_path / ".parts").glob("*.part"))
+    assert not [f for f in tmp_path.rglob("*") if is_temporary(f)]
 
 
 def test_stalled_solver_stops_the_run(tmp_path, monkeypatch):
@@ -64,3 +67,16 @@ def test_target_error_only_for_sheared_runs():
 
     with pytest.raises(UserError, match="sheared runs only"):
         _params(shear_rate=0.0, e=1.0, time=5.0, target_error=0.01).validate()
+
+
+def test_a_new_start_removes_temporaries_a_killed_process_left(tmp_path):
+    """A kill between writing a temporary and its rename leaves a hidden ``.<name>.<pid>.part``
+    (granular.atomic); the next start in the directory removes every such file."""
+    tmp_path.mkdir(exist_ok=True)
+    left = [temporary(tmp_path / "run.json"), temporary(tmp_path / "checkpoint.npz", True)]
+    left = [f.with_name(f.name.replace(f".{os.getpid()}.", ".999999.")) for f in left]
+    for f in left:
+        f.write_text("half")
+    simulate(_params(strain=1.2, transient=0.2), tmp_path, log=DEVNULL)
+    assert (tmp_path / "run.json").is_file()
+    assert not [f for f in tmp_path.rglob("*") if is_temporary(f)]

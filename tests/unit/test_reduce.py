@@ -11,6 +11,7 @@ import pytest
 import reduce_fixtures as rf
 
 from granular import contracts
+from granular.atomic import is_temporary
 from granular.commands import reduce as cmd
 from granular.errors import UserError
 from granular.observables import kinetic_theory
@@ -326,7 +327,8 @@ def test_several_dirs_bad_input_is_one_line_and_writes_nothing(cells, tmp_path):
     # a missing second DIR is found before the first is reduced: nothing written
     r = _granular("reduce", str(a), str(tmp_path / "missing"))
     assert r.returncode == 2 and "missing" in r.stderr and "Traceback" not in r.stderr
-    assert not (a / "observables.json").exists() and not list(tmp_path.rglob("*.tmp"))
+    assert not (a / "observables.json").exists()
+    assert not [f for f in tmp_path.rglob("*") if is_temporary(f)]
 
 
 def test_elastic_and_sheared_dirs_in_one_process(cells, tmp_path):
