@@ -5,6 +5,7 @@
 import ast
 import hashlib
 import math
+import os  # os.path in the reduce rules' params (rules/reduce.smk, rules/size.smk)
 from pathlib import Path
 
 import granular
