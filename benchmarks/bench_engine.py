@@ -61,13 +61,14 @@ def prepare(e, nu, n, dt, strain, path, seed=0):
 
 
 def default_omega() -> float:
-    """The run's default over-relaxation (granular.sim.params.RunParams.omega) of the
-    importable ``granular`` (1.5 before 2026-12-22, when RunParams did not own it here)."""
+    """The default over-relaxation of a run (``RunParams.omega``) of the importable
+    ``granular``: each version is timed with its own default. 1.5 for a ``--baseline``
+    checkout whose RunParams has no such field (the value this script used to hard-code)."""
     from dataclasses import fields
 
     from granular.sim.params import RunParams
 
-    return next(f.default for f in fields(RunParams) if f.name == "omega")
+    return next((f.default for f in fields(RunParams) if f.name == "omega"), 1.5)
 
 
 def worker(state, dt, nsteps, opts):

@@ -50,8 +50,9 @@ def replacing_all(paths: Iterable, keep_suffix: bool = False) -> Iterator[list[P
     """Write several files that appear together: yields their temporaries (one per path, in
     order) for the body to write; after it, each is renamed onto its path in the order
     given. On a failure in the body nothing is replaced; every temporary not renamed is
-    removed whatever happens. An ``OSError`` of a rename names the final file
-    (``exc.filename``), not its temporary."""
+    removed whatever happens. The renames themselves are one at a time: should one fail
+    (rare: e.g. a directory in the way), the files renamed before it stay replaced. An
+    ``OSError`` of a rename names the final file (``exc.filename``), not its temporary."""
     finals = [Path(p) for p in paths]
     tmps = [temporary(p, keep_suffix) for p in finals]
     try:

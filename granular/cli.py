@@ -78,11 +78,12 @@ def usage_line(command: str, wall_s: float) -> str:
     return f"granular {command}: done in {wall_s:.2f} s wall, {cpu:.2f} s CPU"
 
 
-# OpenBLAS starts a pool of threads when numpy is imported, and they spin: ~0.15 s of CPU per
-# process on 2 cores (a tiny simulate, 1.0 -> 0.85 s CPU, measured 2026-12-22), i.e. about a
-# CPU-minute over the study's ~450 jobs. No command does large dense linear algebra (the
-# kernels call no BLAS; the fits are small), so one BLAS thread costs nothing. setdefault:
-# an OPENBLAS_NUM_THREADS (or OMP_NUM_THREADS, which OpenBLAS also reads) set by the user wins.
+# OpenBLAS starts a pool of threads when numpy is imported, and they spin: ~0.14 s of CPU per
+# process on 2 cores (a tiny simulate, median 1.07 -> 0.93 s CPU over 5 alternations,
+# 2026-12-22), i.e. about a CPU-minute over the study's ~450 jobs. No command does large
+# dense linear algebra (the kernels call no BLAS; the fits are small), so one BLAS thread
+# costs nothing. setdefault: an OPENBLAS_NUM_THREADS (or OMP_NUM_THREADS, which OpenBLAS
+# also reads) set by the user wins.
 BLAS_THREADS_DEFAULT = "1"
 
 

@@ -58,6 +58,23 @@ def test_large_dt_is_warned_on_stderr_and_recorded(tmp_path):
     assert any(w in warned[0] for w in run["warnings"]), (warned, run["warnings"])
 
 
+def test_reduce_says_when_the_error_of_ell_is_likely_an_underestimate(tmp_path):
+    """An elastic run of 80 sampled steps: enough for 20 time blocks, too few for blocks long
+    against the force sums' correlation time (granular.observables.stats flags that; its
+    rule is checked against AR(1) in tests/unit/test_forces.py). `granular reduce` says so in
+    one stderr line, with the same text in observables.json's warnings."""
+    eq = tmp_path / "eq"
+    ok(cli("simulate", "--out", eq, "--e", 1.0, "--shear-rate", 0, "--nu", 0.5, "--dt", 2e-3,
+           "--time", 10, "--transient", 2, "--n-grains", "200", "--sample-every", "0.1",
+           "--threads", "1", "--progress-every", "0"))  # fmt: skip
+    r = ok(cli("reduce", eq))
+    warned = [ln for ln in r.stderr.splitlines() if "warning" in ln and "underestimate" in ln]
+    assert len(warned) == 1 and "xi_el_corr" in warned[0], r.stderr
+    assert "xi_el_corr: errors from only" not in r.stderr  # 20 blocks or more: the other rule
+    obs = json.loads((eq / "observables.json").read_text())
+    assert any(w in warned[0] for w in obs["warnings"]), (warned, obs["warnings"])
+
+
 @pytest.fixture(scope="module")
 def tiny_study(tmp_path_factory):
     """Two sheared cells at one nu (two e) and their elastic run, reduced by subprocess."""
